@@ -1,0 +1,225 @@
+/* d2d_xpulp.h -- the one home of the GAP8 Xpulpv2 instructions the kernels use.
+ *
+ * Three implementations of the same operations, chosen by the compiler that includes it:
+ *  - the GAP toolchain (PULP GCC: __riscv__ defined, RV_ISA_RV32 not; the GAP SDK's own rule
+ *    in gap_archi/hal/pulp_io.h): its __builtin_pulp_* builtins; post-increment loads and
+ *    hardware loops are plain C, which that compiler turns into p.lw / lp.setup itself;
+ *  - any other RISC-V GCC (Debian's riscv64-unknown-elf-gcc, whose binutils have no Xpulp
+ *    mnemonics): `.insn` with the encodings of GVSoC's ISA description
+ *    (gap_sdk gvsoc/gvsoc/models/cpu/iss/isa_gen/isa_riscv_gen.py, pulp_v2_insns);
+ *  - anything else (the host): C with the instructions' documented semantics, so the
+ *    D2D_USE_XPULP code paths run and are checked on x86. Signed and unsigned lanes are
+ *    distinct here too: sdotsp4 of 0xff lanes is -1 * w, sdotusp4 is 255 * w.
+ *
+ * Values are passed as uint32_t words holding 4 little-endian byte lanes (lane i = bits
+ * 8i..8i+7), which is how a p.lw of 4 consecutive tensor bytes arrives in a register.
+ *
+ *  d2d_sdotsp4(acc, a, b)   pv.sdotsp.b:  acc + sum_i (int8)a.i * (int8)b.i          (int32)
+ *  d2d_sdotusp4(acc, a, b)  pv.sdotusp.b: acc + sum_i (uint8)a.i * (int8)b.i         (int32)
+ *  D2D_LW_POSTINC(v, p)     p.lw v, 4(p!):  v = the 4 bytes at p (4-byte aligned); p += 4 bytes
+ *  D2D_LBU_POSTINC(v, p)    p.lbu v, 1(p!): v = the byte at p (zero-extended); p += 1 byte
+ *  d2d_clip(x, lo, hi)      p.max + p.min:  min(max(x, lo), hi)   (lo <= hi, any int32)
+ *  d2d_clipu_r(x, hi)       p.clipu:        min(max(x, 0), hi)    (hi >= 0)
+ *  D2D_HWLOOP_DOT4X1(...)   lp.setup loop of n iterations, each 1 activation word x 4 weight
+ *                           words into 4 accumulators (the linear kernel's loop, see below)
+ */
+#ifndef D2D_XPULP_H
+#define D2D_XPULP_H
+
+#include <stdint.h>
+#include <string.h>
+
+#if defined(__riscv__) && !defined(RV_ISA_RV32)
+#define D2D_XPULP_IMPL_BUILTIN 1
+#elif defined(__riscv) && __riscv_xlen == 32
+#define D2D_XPULP_IMPL_INSN 1
+#else
+#define D2D_XPULP_IMPL_HOST 1
+#endif
+
+#if defined(__GNUC__)
+#define D2D_XPULP_INLINE static inline __attribute__((always_inline))
+#else
+#define D2D_XPULP_INLINE static inline
+#endif
+
+/* ---- GAP toolchain builtins ---------------------------------------------------------- */
+#if defined(D2D_XPULP_IMPL_BUILTIN)
+typedef signed char d2d_xpulp_v4s __attribute__((vector_size(4)));
+typedef unsigned char d2d_xpulp_v4u __attribute__((vector_size(4)));
+
+D2D_XPULP_INLINE int32_t d2d_sdotsp4(int32_t acc, uint32_t a, uint32_t b)
+{
+    d2d_xpulp_v4s va, vb;
+    memcpy(&va, &a, 4);
+    memcpy(&vb, &b, 4);
+    return __builtin_pulp_sdotsp4(va, vb, acc);
+}
+
+D2D_XPULP_INLINE int32_t d2d_sdotusp4(int32_t acc, uint32_t a, uint32_t b)
+{
+    d2d_xpulp_v4u va;
+    d2d_xpulp_v4s vb;
+    memcpy(&va, &a, 4);
+    memcpy(&vb, &b, 4);
+    return __builtin_pulp_sdotusp4(va, vb, acc);
+}
+
+D2D_XPULP_INLINE int32_t d2d_clip(int32_t x, int32_t lo, int32_t hi)
+{
+    return __builtin_pulp_minsi(__builtin_pulp_maxsi(x, lo), hi);
+}
+
+D2D_XPULP_INLINE int32_t d2d_clipu_r(int32_t x, int32_t hi)
+{
+    return __builtin_pulp_clipu_r(x, hi);
+}
+
+/* ---- Debian GCC: .insn with GVSoC's encodings ----------------------------------------- */
+#elif defined(D2D_XPULP_IMPL_INSN)
+/* pv.sdotsp.b  rd, rs1, rs2: 101110- rs2 rs1 001 rd 1010111 (rd is also read: RRRR) */
+D2D_XPULP_INLINE int32_t d2d_sdotsp4(int32_t acc, uint32_t a, uint32_t b)
+{
+    __asm__(".insn r 0x57, 1, 0x5c, %0, %1, %2" : "+r"(acc) : "r"(a), "r"(b));
+    return acc;
+}
+
+/* pv.sdotusp.b rd, rs1, rs2: 101010- rs2 rs1 001 rd 1010111 (rs1 unsigned lanes) */
+D2D_XPULP_INLINE int32_t d2d_sdotusp4(int32_t acc, uint32_t a, uint32_t b)
+{
+    __asm__(".insn r 0x57, 1, 0x54, %0, %1, %2" : "+r"(acc) : "r"(a), "r"(b));
+    return acc;
+}
+
+/* p.max rd, rs1, rs2: 0000010 rs2 rs1 110 rd 0110011; p.min: funct3 100 */
+D2D_XPULP_INLINE int32_t d2d_clip(int32_t x, int32_t lo, int32_t hi)
+{
+    int32_t y;
+    __asm__(".insn r 0x33, 6, 0x02, %0, %1, %2" : "=r"(y) : "r"(x), "r"(lo));
+    __asm__(".insn r 0x33, 4, 0x02, %0, %1, %2" : "=r"(y) : "r"(y), "r"(hi));
+    return y;
+}
+
+/* p.clipu rd, rs1, rs2 (register bound, [0, rs2]): 0001010 rs2 rs1 110 rd 0110011 */
+D2D_XPULP_INLINE int32_t d2d_clipu_r(int32_t x, int32_t hi)
+{
+    int32_t y;
+    __asm__(".insn r 0x33, 6, 0x0a, %0, %1, %2" : "=r"(y) : "r"(x), "r"(hi));
+    return y;
+}
+
+/* p.lw rd, 4(rs1!): imm rs1 010 rd 0001011; p.lbu rd, 1(rs1!): funct3 100. The asm reads
+ * memory the compiler cannot see through the pointer operand: the "m" input says which. */
+#define D2D_LW_POSTINC(v, p)                                                             \
+    __asm__(".insn i 0x0b, 2, %0, %1, 4"                                                 \
+            : "=r"(v), "+r"(p)                                                           \
+            : "m"(*(const uint32_t *)(const void *)(p)))
+#define D2D_LBU_POSTINC(v, p)                                                            \
+    __asm__(".insn i 0x0b, 4, %0, %1, 1"                                                 \
+            : "=r"(v), "+r"(p)                                                           \
+            : "m"(*(const uint8_t *)(const void *)(p)))
+
+/* ---- host: the documented semantics in C ----------------------------------------------- */
+#else
+D2D_XPULP_INLINE int32_t d2d_sdotsp4(int32_t acc, uint32_t a, uint32_t b)
+{
+    for (int i = 0; i < 4; i++)
+        acc += (int32_t)(int8_t)(uint8_t)(a >> (8 * i)) * (int32_t)(int8_t)(uint8_t)(b >> (8 * i));
+    return acc;
+}
+
+D2D_XPULP_INLINE int32_t d2d_sdotusp4(int32_t acc, uint32_t a, uint32_t b)
+{
+    for (int i = 0; i < 4; i++)
+        acc += (int32_t)(uint8_t)(a >> (8 * i)) * (int32_t)(int8_t)(uint8_t)(b >> (8 * i));
+    return acc;
+}
+
+D2D_XPULP_INLINE int32_t d2d_clip(int32_t x, int32_t lo, int32_t hi)
+{
+    x = x < lo ? lo : x;
+    return x > hi ? hi : x;
+}
+
+D2D_XPULP_INLINE int32_t d2d_clipu_r(int32_t x, int32_t hi)
+{
+    return x < 0 ? 0 : (x > hi ? hi : x);
+}
+#endif
+
+/* Post-increment loads where the compiler emits them itself (GAP toolchain) or on the host:
+ * plain C (memcpy: the tensors are bytes, the word is their 4 lanes). */
+#if !defined(D2D_XPULP_IMPL_INSN)
+#define D2D_LW_POSTINC(v, p)                                                             \
+    do {                                                                                 \
+        memcpy(&(v), (const void *)(p), 4);                                              \
+        (p) = (__typeof__(p))(const void *)((const uint8_t *)(p) + 4);                   \
+    } while (0)
+#define D2D_LBU_POSTINC(v, p)                                                            \
+    do {                                                                                 \
+        (v) = *(const uint8_t *)(const void *)(p);                                       \
+        (p) = (__typeof__(p))(const void *)((const uint8_t *)(p) + 1);                   \
+    } while (0)
+#endif
+
+/* D2D_HWLOOP_DOT4X1(n, sgn, x, w0, w1, w2, w3, a0, a1, a2, a3): n >= 1 iterations of "load
+ * one word of x (activations, int8 if sgn else uint8) and one of each weight row w0..w3 (int8),
+ * all advanced by 4 bytes, and accumulate a<c> = sdot(x, w<c>)" (the linear kernel's inner
+ * loop). x and w0 advance; w1..w3 are read at their fixed distance from w0 (so they may
+ * repeat a row) and are left unchanged. On Debian GCC it is one asm block: a hardware loop
+ * (lp.setup, loop 0) of 5 p.lw + 4 pv.sdot*, no loop overhead, the two weight registers
+ * alternating so no dot product waits on the load just before it. Elsewhere: the same in C. */
+#if defined(D2D_XPULP_IMPL_INSN)
+/* lp.setup L, rs1, uimm: uimm rs1 100 0000L 1111011 with uimm = (address of the LAST body
+ * instruction - address of lp.setup) / 2 (GVSoC's lp_setup_exec and hwloop_check_exec). The
+ * body is 9 uncompressed instructions (.option norvc), so uimm = 9 * 4 / 2 = 18.
+ * p.lw rd, rs2(rs1) (register offset, no update): 0010000 rs2 rs1 111 rd 0000011. */
+#define D2D_XPULP_DOT4X1_ASM(f7, N_, X_, W0_, W1_, W2_, W3_, A0_, A1_, A2_, A3_)                 \
+    do {                                                                                 \
+        const int32_t d1_ = (int32_t)((const int8_t *)(W1_) - (const int8_t *)(W0_));      \
+        const int32_t d2_ = (int32_t)((const int8_t *)(W2_) - (const int8_t *)(W0_)) - 4;  \
+        const int32_t d3_ = (int32_t)((const int8_t *)(W3_) - (const int8_t *)(W0_)) - 4;  \
+        uint32_t xa_, wa_, wb_;                                                          \
+        __asm__ volatile(".option push\n\t.option norvc\n\t"                             \
+                         ".insn i 0x7b, 4, x0, %[cnt], 18\n\t"                           \
+                         ".insn i 0x0b, 2, %[xa], %[x], 4\n\t"                           \
+                         ".insn r 0x03, 7, 0x10, %[wb], %[w0], %[d1]\n\t"                \
+                         ".insn i 0x0b, 2, %[wa], %[w0], 4\n\t"                          \
+                         ".insn r 0x57, 1, " f7 ", %[a0], %[xa], %[wa]\n\t"              \
+                         ".insn r 0x03, 7, 0x10, %[wa], %[w0], %[d2]\n\t"                \
+                         ".insn r 0x57, 1, " f7 ", %[a1], %[xa], %[wb]\n\t"              \
+                         ".insn r 0x03, 7, 0x10, %[wb], %[w0], %[d3]\n\t"                \
+                         ".insn r 0x57, 1, " f7 ", %[a2], %[xa], %[wa]\n\t"              \
+                         ".insn r 0x57, 1, " f7 ", %[a3], %[xa], %[wb]\n\t"              \
+                         ".option pop"                                                   \
+                         : [a0] "+r"(A0_), [a1] "+r"(A1_), [a2] "+r"(A2_), [a3] "+r"(A3_),   \
+                           [x] "+r"(X_), [w0] "+r"(W0_), [xa] "=&r"(xa_), [wa] "=&r"(wa_), \
+                           [wb] "=&r"(wb_)                                               \
+                         : [cnt] "r"(N_), [d1] "r"(d1_), [d2] "r"(d2_), [d3] "r"(d3_)     \
+                         : "memory");                                                    \
+    } while (0)
+#define D2D_HWLOOP_DOT4X1(n, sgn, ...)                                                   \
+    do {                                                                                 \
+        if (sgn)                                                                         \
+            D2D_XPULP_DOT4X1_ASM("0x5c", n, __VA_ARGS__);                                \
+        else                                                                             \
+            D2D_XPULP_DOT4X1_ASM("0x54", n, __VA_ARGS__);                                \
+    } while (0)
+#else
+#define D2D_HWLOOP_DOT4X1(n, sgn, x, w0, w1, w2, w3, a0, a1, a2, a3)                     \
+    do {                                                                                 \
+        const int8_t *v1_ = (const int8_t *)(w1), *v2_ = (const int8_t *)(w2);           \
+        const int8_t *v3_ = (const int8_t *)(w3);                                        \
+        for (int32_t it_ = 0; it_ < (int32_t)(n); it_++) {                               \
+            uint32_t xa_, wa_, wb_, wc_, wd_;                                            \
+            D2D_LW_POSTINC(xa_, x); D2D_LW_POSTINC(wa_, w0);                             \
+            D2D_LW_POSTINC(wb_, v1_); D2D_LW_POSTINC(wc_, v2_); D2D_LW_POSTINC(wd_, v3_); \
+            a0 = sgn ? d2d_sdotsp4(a0, xa_, wa_) : d2d_sdotusp4(a0, xa_, wa_);           \
+            a1 = sgn ? d2d_sdotsp4(a1, xa_, wb_) : d2d_sdotusp4(a1, xa_, wb_);           \
+            a2 = sgn ? d2d_sdotsp4(a2, xa_, wc_) : d2d_sdotusp4(a2, xa_, wc_);           \
+            a3 = sgn ? d2d_sdotsp4(a3, xa_, wd_) : d2d_sdotusp4(a3, xa_, wd_);           \
+        }                                                                                \
+    } while (0)
+#endif
+
+#endif /* D2D_XPULP_H */
