@@ -6,7 +6,8 @@ sizes, padding on each edge, a tile's output channels as a sub-range of a bigger
 in_c not a multiple of 4, 1/2/3/8 cores, both input signedness variants, uint8 / int8 / narrow
 clamp ranges. The expected bytes come from d2d_deploy.sim (the golden integer semantics), never
 from the C. The same cases also run through the Xpulp SIMD code path (built on the host with
-ASan and tests/kernel_harness/xpulp_emul.h standing in for the GAP8 builtins). The runtime's
+ASan; gap8_runtime/include/d2d_xpulp.h then uses its host emulation of the instructions,
+which keeps signed and unsigned lanes apart). The runtime's
 host backend (DMA, L1, fork) is checked, including that ASan catches a write past an L1
 allocation; @pytest.mark.cross runs conv tiles and the runtime on rv32 under QEMU.
 """
@@ -31,7 +32,7 @@ HOST_FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsanitize=addr
 # the Xpulp-path build checks loop logic and bounds: ASan only (UBSan's overflow checks of the
 # whole kernel file again would double the suite's compile time for no new coverage)
 XPULP_FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsanitize=address", "-DD2D_USE_XPULP",
-               "-fno-strict-aliasing", "-include", str(HARNESS / "xpulp_emul.h")]
+               "-fno-strict-aliasing"]
 KERNEL_IDS = {
     "d2d_conv2d_u8_s8": 0, "d2d_conv2d_s8_s8": 1, "d2d_conv1x1_u8_s8": 2, "d2d_conv1x1_s8_s8": 3,
     "d2d_conv2d_c1_u8_s8": 4, "d2d_conv2d_c1_s8_s8": 5, "d2d_dwconv2d_u8_s8": 6, "d2d_dwconv2d_s8_s8": 7,

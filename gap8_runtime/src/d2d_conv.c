@@ -131,14 +131,20 @@ D2D_INLINE void conv_run_4x3(const d2d_window_t *win, const d2d_pixel_run_t *run
 #ifdef D2D_USE_XPULP
             if (ch >= 4 && (((uintptr_t)x0 | (uintptr_t)x1 | (uintptr_t)x2 | (uintptr_t)w0 | (uintptr_t)w1 |
                              (uintptr_t)w2 | (uintptr_t)w3 | (uintptr_t)xj | (uintptr_t)wj) & 3u) == 0) {
+                /* p.lw post-increment loads: 7 loads + 12 dot products + 1 branch per word */
                 for (;;) {
-                    a00 = d2d_sdot4(x0, w0, a00, sgn); a01 = d2d_sdot4(x1, w0, a01, sgn);
-                    a02 = d2d_sdot4(x2, w0, a02, sgn); a10 = d2d_sdot4(x0, w1, a10, sgn);
-                    a11 = d2d_sdot4(x1, w1, a11, sgn); a12 = d2d_sdot4(x2, w1, a12, sgn);
-                    a20 = d2d_sdot4(x0, w2, a20, sgn); a21 = d2d_sdot4(x1, w2, a21, sgn);
-                    a22 = d2d_sdot4(x2, w2, a22, sgn); a30 = d2d_sdot4(x0, w3, a30, sgn);
-                    a31 = d2d_sdot4(x1, w3, a31, sgn); a32 = d2d_sdot4(x2, w3, a32, sgn);
-                    D2D_BUMP_4X3(4);
+                    do {
+                        uint32_t xa, xb, xc, wv;
+                        D2D_LW_POSTINC(xa, x0); D2D_LW_POSTINC(xb, x1); D2D_LW_POSTINC(xc, x2);
+                        D2D_LW_POSTINC(wv, w0);
+                        a00 = D2D_SDOT(a00, xa, wv); a01 = D2D_SDOT(a01, xb, wv); a02 = D2D_SDOT(a02, xc, wv);
+                        D2D_LW_POSTINC(wv, w1);
+                        a10 = D2D_SDOT(a10, xa, wv); a11 = D2D_SDOT(a11, xb, wv); a12 = D2D_SDOT(a12, xc, wv);
+                        D2D_LW_POSTINC(wv, w2);
+                        a20 = D2D_SDOT(a20, xa, wv); a21 = D2D_SDOT(a21, xb, wv); a22 = D2D_SDOT(a22, xc, wv);
+                        D2D_LW_POSTINC(wv, w3);
+                        a30 = D2D_SDOT(a30, xa, wv); a31 = D2D_SDOT(a31, xb, wv); a32 = D2D_SDOT(a32, xc, wv);
+                    } while (x0 != seg_end);
                     D2D_NEXT_SEGMENT()
                 }
             } else

@@ -1,6 +1,6 @@
 /* d2d_kernels_internal.h -- helpers shared by the gap8_runtime kernel sources (not installed
  * for callers): forced inlining, typed activation loads, requantization, work split and the
- * optional Xpulp SIMD types.
+ * optional Xpulp dot product (d2d_xpulp.h owns the instructions).
  *
  * Kernel variants (u8 / s8 input) are one always-inline body with a constant `sgn` argument:
  * the compiler folds it, so each exported variant has a single load instruction per element.
@@ -63,17 +63,10 @@ D2D_INLINE void d2d_split(int32_t n, int core_id, int n_cores, int32_t *start, i
 }
 
 #ifdef D2D_USE_XPULP
-/* GAP8 (RI5CY Xpulp) 4-lane byte vectors and dot-product-accumulate builtins. */
-typedef signed char d2d_v4s __attribute__((vector_size(4)));
-typedef unsigned char d2d_v4u __attribute__((vector_size(4)));
-/* acc + sum of the 4 lane products of the words at x (activations, sgn) and w (weights);
- * both pointers 4-byte aligned (the callers check). */
-D2D_INLINE int32_t d2d_sdot4(const uint8_t *x, const int8_t *w, int32_t acc, int sgn)
-{
-    d2d_v4s wv = *(const d2d_v4s *)(const void *)w;
-    return sgn ? __builtin_pulp_sdotsp4(*(const d2d_v4s *)(const void *)x, wv, acc)
-               : __builtin_pulp_sdotusp4(*(const d2d_v4u *)(const void *)x, wv, acc);
-}
+#include "d2d_xpulp.h"
+/* acc + the 4 lane products of the words a (activations: int8 lanes if sgn, else uint8) and
+ * b (int8 weights); sgn is a constant, so this folds to one instruction. */
+#define D2D_SDOT(acc, a, b) (sgn ? d2d_sdotsp4((acc), (a), (b)) : d2d_sdotusp4((acc), (a), (b)))
 #endif
 
 #endif /* D2D_KERNELS_INTERNAL_H */

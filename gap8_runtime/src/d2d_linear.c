@@ -30,10 +30,11 @@ D2D_INLINE void linear(const uint8_t *in, uint32_t in_n, const int8_t *w, const 
         int32_t a0 = 0, a1 = 0, a2 = 0, a3 = 0, rest = K;
 #ifdef D2D_USE_XPULP
         if ((((uintptr_t)x | (uintptr_t)w0 | (uintptr_t)w1 | (uintptr_t)w2 | (uintptr_t)w3) & 3u) == 0) {
-            for (; rest >= 4; rest -= 4) {
-                a0 = d2d_sdot4(x, w0, a0, sgn); a1 = d2d_sdot4(x, w1, a1, sgn);
-                a2 = d2d_sdot4(x, w2, a2, sgn); a3 = d2d_sdot4(x, w3, a3, sgn);
-                x += 4; w0 += 4; w1 += 4; w2 += 4; w3 += 4;
+            if (rest >= 4) {
+                const int8_t *wp = w0;
+                D2D_HWLOOP_DOT4X1(rest >> 2, sgn, x, wp, w1, w2, w3, a0, a1, a2, a3);
+                w1 += wp - w0; w2 += wp - w0; w3 += wp - w0; w0 = wp;
+                rest &= 3;
             }
         }
 #endif
