@@ -6,7 +6,27 @@ STAMP  := $(VENV)/.installed
 SYSPKG := gcc-riscv64-unknown-elf picolibc-riscv64-unknown-elf qemu-system-misc
 DEMO   := demo_out
 
-.PHONY: setup system-packages test demo host-test budget clean
+.PHONY: setup system-packages test demo host-test budget clean gvsoc
+
+# GVSoC (GreenWaves' GAP8 virtual platform) for the gvsoc verify rung: built once into
+# ~/.cache/d2d-deploy by tools/build_gvsoc.sh from $(SHARED)/third_party/gap_sdk, or taken
+# from a user's GAP SDK ($$GAP_SDK_HOME). GVSOC_RUNG prints the launcher path when GVSoC is
+# available (building it if needed), nothing when neither source is there (an error under CI).
+SHARED ?= ../shared
+GVSOC_TARBALL := $(wildcard $(SHARED)/third_party/gap_sdk/gap_sdk-*-gvsoc-subset.tar.xz)
+define GVSOC_RUNG
+if [ -n "$$GAP_SDK_HOME" ] || [ -n "$(GVSOC_TARBALL)" ]; then \
+  cache=$$(D2D_SHARED=$(SHARED) nice tools/build_gvsoc.sh) || exit 1; \
+  export D2D_GVSOC_RUN=$$cache/bin/gvsoc-run; \
+elif [ "$$CI" = true ]; then \
+  echo "error: gvsoc rung: no $(SHARED)/third_party/gap_sdk and GAP_SDK_HOME unset (CI must run it)" >&2; exit 1; \
+else \
+  echo "gvsoc rung not run: no $(SHARED)/third_party/gap_sdk and GAP_SDK_HOME unset"; \
+fi
+endef
+
+gvsoc:
+	@$(GVSOC_RUNG); [ -n "$$D2D_GVSOC_RUN" ] && echo "GVSoC: $$D2D_GVSOC_RUN" || true
 
 setup: $(STAMP) system-packages
 
@@ -30,7 +50,7 @@ system-packages:
 	fi
 
 test: setup
-	$(PY) -m pytest
+	@$(GVSOC_RUNG); $(PY) -m pytest
 
 # The main job end to end on a small embedded default (a few minutes on 2 cores):
 # synth -> train -> evaluate -> quantize (float vs int8 table) -> report -> codegen -> verify (host).
@@ -48,8 +68,9 @@ demo: setup
 	$(CLI) verify $(DEMO)/fcnn.q.onnx --build $(DEMO)/gap8 --backend host --inputs 8 --data $(DEMO)/test.h5
 	@echo "demo done: generated GAP8 project in $(DEMO)/gap8 (make -C $(DEMO)/gap8 for the GAP SDK build)"
 
-# Rungs 4 and 5 on the FCNN: generated C on the host (ASan+UBSan, 32 frames) and on RV32
-# under QEMU (2 frames), every layer bit-exact against the numpy simulator.
+# Rungs 4, 5 and 6 on the FCNN: generated C on the host (ASan+UBSan, 32 frames), on RV32
+# under QEMU (2 frames) and bare metal on GVSoC gap8_revc (2 frames, 8 cores, cluster DMA,
+# Xpulp), every layer bit-exact against the numpy simulator.
 HT := build/host-test
 host-test: setup
 	mkdir -p $(HT)
@@ -57,6 +78,8 @@ host-test: setup
 	$(CLI) codegen $(HT)/fcnn.q.onnx --target gap8 --out $(HT)/gap8
 	$(CLI) verify $(HT)/fcnn.q.onnx --build $(HT)/gap8 --backend host --inputs 32
 	$(CLI) verify $(HT)/fcnn.q.onnx --build $(HT)/gap8 --backend rv32 --inputs 2 --json $(HT)/verify_rv32.json
+	@$(GVSOC_RUNG); if [ -n "$$D2D_GVSOC_RUN" ]; then \
+	  $(CLI) verify $(HT)/fcnn.q.onnx --build $(HT)/gap8 --backend gvsoc --inputs 2 --json $(HT)/verify_gvsoc.json; fi
 
 # The L2 budget check CI enforces: the FCNN (random init) must fit the GAP8 preset.
 budget: setup

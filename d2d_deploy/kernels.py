@@ -16,7 +16,7 @@ from d2d_deploy.errors import UnsupportedError
 
 RUNTIME_DIR = Path(__file__).resolve().parent / "gap8_runtime"
 # backends/ sub-directories each backend compiles (host and rv32 share the sequential emulation)
-BACKEND_DIRS = {"host": ("common", "host"), "rv32": ("common", "rv32"), "pmsis": ("pmsis",)}
+BACKEND_DIRS = {"host": ("common", "host"), "rv32": ("common", "rv32"), "pmsis": ("pmsis",), "gvsoc": ("gvsoc",)}
 
 # compile flags (also needed, once, on the link command: -march/-mabi/--specs)
 RV32_CFLAGS = ["-march=rv32imac", "-mabi=ilp32", "--specs=picolibc.specs", "-O3", "-std=c99", "-Wall",

@@ -29,7 +29,7 @@ from d2d_deploy.sim import simulate
 
 Backend = Callable[[IntGraph, np.ndarray, dict], dict[str, np.ndarray]]
 DECODE_FIELDS = ("u_q8", "v_q8", "d_mm", "led_u8")
-BACKEND_MODULES = ("d2d_deploy.verify_c",)  # modules that register more backends (host, rv32)
+BACKEND_MODULES = ("d2d_deploy.verify_c", "d2d_deploy.verify_gvsoc")  # modules that register more backends (host, rv32, gvsoc)
 
 
 def run_onnxruntime(graph: IntGraph, images: np.ndarray, options: dict) -> dict[str, np.ndarray]:

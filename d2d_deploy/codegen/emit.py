@@ -20,6 +20,7 @@ import numpy as np
 
 import d2d_deploy
 from d2d_deploy import kernels
+from d2d_deploy.codegen.gvsoc import gvsoc_context
 from d2d_deploy.codegen.layer_sources import LayerSource, c_ident, layer_sources
 from d2d_deploy.codegen.weights import ConstArray, c_literal, layer_constants
 from d2d_deploy.errors import D2DError
@@ -29,7 +30,7 @@ from d2d_deploy.planner.types import NetworkPlan
 RUNTIME_DIRS = ("include", "src", "backends")
 RUNTIME_SUFFIXES = (".c", ".h", ".S", ".ld", ".md")
 # runtime/backends/ sub-directories each build uses (host and rv32 share the sequential emulation)
-BACKEND_DIRS = {"host": ("common", "host"), "rv32": ("common", "rv32"), "pmsis": ("pmsis",)}
+BACKEND_DIRS = {"host": ("common", "host"), "rv32": ("common", "rv32"), "pmsis": ("pmsis",), "gvsoc": ("gvsoc",)}
 MANIFEST_FORMAT = "d2d_deploy.codegen"
 
 
@@ -222,10 +223,11 @@ def generate(graph: IntGraph, plan: NetworkPlan, model_name: str = "model.q.onnx
         "common_srcs": common_srcs, "backend_srcs": backend_srcs, "rv32_link_flags": _rv32_link_flags(ld_scripts),
         "app_name": "d2d_" + c_ident(graph.name),
     }
+    ctx["gvsoc"] = gvsoc_context(plan.target, ctx["arena_bytes"], sum(a.nbytes for a in ctx["arrays"]), ctx["input_bytes"])
     env = _env()
     files: dict[str, bytes] = {}
     for name in ("network.h", "network.c", "d2d_config.h", "weights.h", "weights.c", "main.c", "verify_main.c",
-                 "Makefile", "Makefile.host", "Makefile.rv32", "README.md"):
+                 "Makefile", "Makefile.host", "Makefile.rv32", "Makefile.gvsoc", "README.md"):
         files[name] = env.get_template(name + ".j2").render(ctx).encode()
     layer_template = env.get_template("layer.c.j2")
     for entry in layers:

@@ -23,7 +23,9 @@ _FILE = click.Path(dir_okay=False, writable=True)
 @click.option("--md", "md_path", type=_FILE, help="Write the report as Markdown.")
 @click.option("--plan", "plan_path", type=_FILE, help="Write the NetworkPlan (plan.json) for codegen.")
 @click.option("--plots", "plots_dir", type=click.Path(file_okay=False), help="Write PNG plots into this directory.")
-def report(model: str, json_path, csv_path, md_path, plan_path, plots_dir, **target_kwargs) -> None:
+@click.option("--measured", "measured_path", type=click.Path(dir_okay=False),
+              help="verify --backend gvsoc --json output: print estimate vs GVSoC per layer (ratio).")
+def report(model: str, json_path, csv_path, md_path, plan_path, plots_dir, measured_path, **target_kwargs) -> None:
     """Tile every layer for L1, place L2, estimate cycles/frame and fps (ESTIMATE)."""
     from d2d_deploy.onnx_io import read_onnx  # onnx is imported only when a model is read
     from d2d_deploy.planner.plan import plan_network, save_plan
@@ -34,6 +36,11 @@ def report(model: str, json_path, csv_path, md_path, plan_path, plots_dir, **tar
     plan = plan_network(graph, target)
     data = build_report(graph, plan, source=model)
     click.echo(render_text(data), nl=False)
+    if measured_path:
+        from d2d_deploy.planner.measured import compare_measured, load_measured, render_measured
+
+        data["measured"] = compare_measured(data, load_measured(measured_path))
+        click.echo(render_measured(data["measured"]), nl=False)
     if json_path:
         write_text_atomic(json_path, json.dumps(data, indent=1) + "\n")
     if csv_path:

@@ -16,12 +16,12 @@ from d2d_deploy.atomic import write_json_atomic
 
 @click.command()
 @click.argument("model", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--backend", default="onnx", show_default=True, help="onnx (onnxruntime), or host / rv32 (generated C, needs --build).")
+@click.option("--backend", default="onnx", show_default=True, help="onnx (onnxruntime), or host / rv32 / gvsoc (generated C, needs --build; gvsoc: GVSoC gap8_revc, `make gvsoc`).")
 @click.option("--inputs", "n_inputs", type=click.IntRange(min=1), default=8, show_default=True, help="Number of frames.")
 @click.option("--data", type=click.Path(dir_okay=False), default=None, help="HDF5 dataset: its first N images (centre-cropped); default uniform random frames.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the random frames.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None, help="Write per-layer counts as JSON.")
-@click.option("--build", "build_dir", type=click.Path(file_okay=False), default=None, help="Generated C project directory (host / rv32 backends).")
+@click.option("--build", "build_dir", type=click.Path(file_okay=False), default=None, help="Generated C project directory (host / rv32 / gvsoc backends).")
 def verify(model: Path, backend: str, n_inputs: int, data: str | None, seed: int, json_path: Path | None, build_dir: str | None) -> None:
     """Compare a backend with the numpy simulator on every layer, bit for bit."""
     from d2d_deploy.errors import VerificationError

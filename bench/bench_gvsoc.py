@@ -1,0 +1,96 @@
+"""The FCNN on GVSoC gap8_revc: measured cluster cycles per layer and per frame, and the goals.
+
+Generates the project for an FCNN graph (default: d2d_deploy.testing.fcnn_like_graph, random
+int8 weights; or --model model.q.onnx), builds it bare metal (runtime/backends/gvsoc, Debian's
+riscv64-unknown-elf-gcc, Xpulp through .insn), runs N frames on GVSoC (8 cores, the cluster
+DMA) and prints the per-layer table of `verify --backend gvsoc` plus the issue's goals, each
+with its measured value. Outputs are checked against the simulator (a wrong fast program is
+no benchmark). All figures: GVSoC gap8_revc, a model of the chip, not silicon.
+
+    .venv/bin/python bench/bench_gvsoc.py [--model m.q.onnx] [--frames 2] [--l1 36700] [--cores 8] [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from d2d_deploy import testing, verify_gvsoc
+from d2d_deploy.codegen.emit import generate
+from d2d_deploy.codegen.project import write_project
+from d2d_deploy.planner.plan import plan_network
+from d2d_deploy.targets import load_target
+from d2d_deploy.verify import load_frames, verify_backend
+
+GOALS = (  # (what, key in the summary, comparison, value)
+    ("cycles per frame, 8 cores, DMA included", "cycles_per_frame", "<=", 1.1e6),
+    ("3x3 conv with C_in >= 8, each layer: MAC/cycle", "conv3x3_cin8_min_mac_per_cycle", ">=", 16.0),
+    ("conv1 (C_in 1, 3x3): MAC/cycle", "conv1_mac_per_cycle", ">=", 6.0),
+)
+
+
+def goal_figures(graph, summary: dict) -> dict:
+    by_name = {e["name"]: e for e in summary["layers"]}
+    conv3 = [by_name[layer.name]["mac_per_cycle"] for layer in graph.layers
+             if layer.op == "conv" and tuple(layer.kernel) == (3, 3) and graph.in_shape(layer)[2] >= 8]
+    conv1 = [by_name[layer.name]["mac_per_cycle"] for layer in graph.layers
+             if layer.op == "conv" and tuple(layer.kernel) == (3, 3) and graph.in_shape(layer)[2] == 1]
+    return {"cycles_per_frame": summary["cycles_per_frame"],
+            "conv3x3_cin8_min_mac_per_cycle": min(conv3) if conv3 else None,
+            "conv1_mac_per_cycle": conv1[0] if conv1 else None}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", help="integer ONNX (default: the FCNN-like random graph)")
+    ap.add_argument("--frames", type=int, default=2)
+    ap.add_argument("--l1", default=None, help="L1 tile budget (bytes, 8k, ...)")
+    ap.add_argument("--cores", type=int, default=None)
+    ap.add_argument("--no-double-buffer", action="store_true")
+    ap.add_argument("--json", help="write the summary as JSON")
+    args = ap.parse_args()
+    if args.model:
+        from d2d_deploy.onnx_io import read_onnx
+
+        graph = read_onnx(args.model)
+    else:
+        graph = testing.fcnn_like_graph(seed=0)
+    overrides = {"l1": args.l1, "cores": args.cores, "double_buffer": False if args.no_double_buffer else None}
+    plan = plan_network(graph, load_target("gap8", overrides))
+    images = load_frames(graph, args.frames, seed=0)
+    with tempfile.TemporaryDirectory(prefix="bench_gvsoc_") as tmp:
+        project = Path(tmp) / "project"
+        write_project(project, generate(graph, plan))
+        verify_gvsoc.build(project)
+        options = {"build": str(project)}
+        t0 = time.monotonic()
+        outputs = verify_gvsoc.run_gvsoc(graph, images, options)
+        wall = time.monotonic() - t0
+    report = verify_backend(graph, images, outputs)
+    summary = options["backend_data"]["gvsoc"]
+    summary["bit_exact"] = report.ok
+    summary["goals"] = goal_figures(graph, summary)
+    summary["run_wall_s"] = wall
+    print(f"{graph.name}: {len(graph.layers)} layers, {plan.target['cores']} core(s), "
+          f"L1 tile budget {plan.target['l1']['tile_budget_bytes']:,} B, "
+          f"{'double' if plan.target['double_buffer'] else 'single'}-buffered")
+    for line in verify_gvsoc.render_perf(summary):
+        print(line)
+    print(f"bit-exact vs simulator on {args.frames} frame(s): {'yes' if report.ok else 'NO'}; "
+          f"GVSoC run {wall:.1f} s wall")
+    print("goals (GVSoC gap8_revc):")
+    for what, key, op, want in GOALS:
+        got = summary["goals"][key]
+        met = got is not None and (got <= want if op == "<=" else got >= want)
+        print(f"  {what}: {got:,.2f} (goal {op} {want:,g}): {'met' if met else 'NOT met'}" if got is not None
+              else f"  {what}: no such layer")
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=1) + "\n")
+    return 0 if report.ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

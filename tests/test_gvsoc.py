@@ -1,0 +1,187 @@
+"""Codegen, rung 6: the generated project bare metal on GVSoC gap8_revc (8 real cores, the
+asynchronous cluster DMA, Xpulp through .insn) equals the numpy simulator on every layer.
+
+Covering subset: the FCNN-like graph at the default target (36.7 KB L1, 8 cores, double
+buffered) and at 8 KiB / 1 core / single buffered; ten d2d_deploy.testing kinds at 8 KiB
+(forced tiling) with 8 and 1 cores and double buffering alternating, one of them with
+channel-split tiles; the portable kernels (XPULP=0) once. Faults injected into a generated
+project (one weight byte; a DMA wait removed; every prefetch into slot 0, the one being
+read) must be caught. Needs GVSoC (`make gvsoc`); under CI=true a missing GVSoC fails.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from d2d_deploy import testing, verify_gvsoc
+from d2d_deploy.errors import BuildError
+from d2d_deploy.planner.plan import plan_network
+from d2d_deploy.targets import load_target
+from d2d_deploy.verify import verify_backend
+from test_codegen_support import assert_exact, frames, make_project
+
+L1_8K = 8 * 1024
+KINDS = ("conv3x3_s1", "conv3x3_s2", "conv5x5", "pointwise", "dwconv", "maxpool", "avgpool", "global_avgpool",
+         "add", "linear", "int8_act", "decode")
+
+
+def _gvsoc_available() -> bool:
+    try:
+        verify_gvsoc.launcher()
+    except BuildError:
+        if os.environ.get("CI") == "true":
+            raise
+        return False
+    return shutil.which("riscv64-unknown-elf-gcc") is not None
+
+
+pytestmark = [pytest.mark.gvsoc, pytest.mark.skipif(not _gvsoc_available(), reason="GVSoC not built (make gvsoc)")]
+_DONOR: list[Path] = []
+
+
+def build_reusing_kernels(project: Path, xpulp: bool = True) -> None:
+    """verify_gvsoc.build, with the kernel objects of the previous project (same sources, same
+    flags) copied in first: make then compiles only the network-specific files."""
+    if _DONOR and xpulp:
+        donor = _DONOR[-1]
+        same = all((donor / "runtime/src" / f.name).read_bytes() == f.read_bytes()
+                   for f in (project / "runtime/src").iterdir())
+        if same and (donor / "build-gvsoc/cflags").is_file():
+            dst = project / "build-gvsoc"
+            (dst / "runtime/src").mkdir(parents=True, exist_ok=True)
+            shutil.copy(donor / "build-gvsoc/cflags", dst / "cflags")
+            for obj in sorted((donor / "build-gvsoc/runtime/src").glob("*.o")):
+                shutil.copy(obj, dst / "runtime/src" / obj.name)
+    verify_gvsoc.build(project, xpulp=xpulp)
+    if xpulp:
+        _DONOR.append(project)
+
+
+def run(project: Path, graph, images: np.ndarray, xpulp: bool = True):
+    """(VerifyReport against the simulator, the backend's options with its measurements)."""
+    build_reusing_kernels(project, xpulp)
+    options = {"build": str(project), "xpulp": xpulp}
+    outputs = verify_gvsoc.run_gvsoc(graph, images, options)
+    return verify_backend(graph, images, outputs), options
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    return tmp_path_factory.mktemp("gvsoc")
+
+
+@pytest.fixture(scope="module")
+def fcnn():
+    return testing.fcnn_like_graph(seed=4)
+
+
+def test_gvsoc_fcnn_default(workdir, fcnn):
+    project = make_project(workdir / "fcnn_default", fcnn)
+    report, options = run(project, fcnn, frames(fcnn, 2, seed=2))
+    assert_exact(report)
+    s = options["backend_data"]["gvsoc"]
+    assert s["label"] == "GVSoC gap8_revc" and s["frames"] == 2
+    for e in s["layers"]:
+        assert e["cycles"] > 0 and e["fork_cycles"] <= e["cycles"], e
+        if e["op"] == "conv":  # every conv layer is split over the 8 cores, and each does work
+            assert e["cores_used"] == 8 and e["core_instr_min"] > 0, e
+        assert e["cycles"] >= e["core_cycles_max"], e  # core 0 times the layer: not less than any core's share
+    assert s["cycles_per_frame"] == pytest.approx(sum(e["cycles"] for e in s["layers"]))
+    assert s["fps"] == pytest.approx(175e6 / s["cycles_per_frame"])
+    assert all(0 < b <= 3400 for b in s["stack_bytes_used"])  # inside the target's core stacks
+
+
+def test_gvsoc_fcnn_8k_1core_single(workdir, fcnn):
+    project = make_project(workdir / "fcnn_1core", fcnn, {"l1": L1_8K, "cores": 1, "double_buffer": False})
+    report, options = run(project, fcnn, frames(fcnn, 1, seed=3))
+    assert_exact(report)
+    assert all(e["cores_used"] == 1 for e in options["backend_data"]["gvsoc"]["layers"])
+
+
+@pytest.mark.parametrize("i,kind", list(enumerate(KINDS)), ids=list(KINDS))
+def test_gvsoc_testing_kinds(workdir, i, kind):
+    graph = testing.random_graph(kind, seed=100 + i)
+    overrides = {"l1": L1_8K, "cores": (8, 1)[i % 2], "double_buffer": i % 3 != 2}
+    project = make_project(workdir / f"kind_{kind}", graph, overrides)
+    report, _ = run(project, graph, frames(graph, 2, seed=i))
+    assert_exact(report)
+
+
+def test_gvsoc_kinds_cover_channel_split_and_tiling():
+    """The kinds above, as planned there, include channel-split and multi-tile layers (so the
+    2D DMA, slot alternation and weight reloads all ran)."""
+    split = tiled = False
+    for i, kind in enumerate(KINDS):
+        graph = testing.random_graph(kind, seed=100 + i)
+        plan = plan_network(graph, load_target("gap8", {"l1": L1_8K, "cores": (8, 1)[i % 2],
+                                                        "double_buffer": i % 3 != 2}))
+        for lp, layer in zip(plan.layers, graph.layers):
+            tiled |= len(lp.tiles) > 1
+            split |= any(t.out_c != (0, graph.out_shape(layer)[2]) for t in lp.tiles)
+    assert split and tiled
+
+
+def test_gvsoc_portable_kernels(workdir):
+    graph = testing.random_graph("conv3x3_s1", seed=100)
+    project = make_project(workdir / "portable", graph, {"l1": L1_8K, "cores": 1})
+    report, _ = run(project, graph, frames(graph, 2, seed=5), xpulp=False)
+    assert_exact(report)
+
+
+# ---- faults injected into a generated project: the gvsoc rung must catch each ------------
+
+@pytest.fixture(scope="module")
+def fault_base(workdir):
+    graph = testing.random_graph("conv3x3_s1", seed=100)
+    project = make_project(workdir / "fault_base", graph, {"l1": L1_8K, "cores": 8, "double_buffer": True})
+    report, _ = run(project, graph, frames(graph, 2, seed=9))
+    assert_exact(report)  # the unmodified project passes
+    return graph, project
+
+
+def _mutated(fault_base, workdir, name: str, file: str, edit) -> tuple:
+    graph, base = fault_base
+    project = workdir / f"fault_{name}"
+    shutil.copytree(base, project)
+    path = project / file
+    text = path.read_text()
+    new = edit(text)
+    assert new != text, f"fault {name}: the edit did not apply"
+    path.write_text(new)
+    return graph, project
+
+
+def _caught(graph, project) -> str:
+    try:
+        report, _ = run(project, graph, frames(graph, 2, seed=9))
+    except BuildError as exc:
+        return str(exc)
+    assert not report.ok, "the fault was not caught"
+    return report.mismatch_line()
+
+
+def test_gvsoc_catches_a_changed_weight_byte(fault_base, workdir):
+    def flip(text):  # the first weight value of the first layer file: +1 (or -1 at 127)
+        m = re.search(r"(d2d_w_\w+\[\d+\][^{]*\{\s*)(-?\d+)", text)
+        v = int(m.group(2))
+        return text[:m.start(2)] + str(v - 1 if v == 127 else v + 1) + text[m.end(2):]
+    weights = next(p.name for p in sorted(fault_base[1].glob("*.c")) if re.search(r"d2d_w_\w+\[\d+\]", p.read_text()))
+    graph, project = _mutated(fault_base, workdir, "weight", weights, flip)
+    assert "first mismatch" in _caught(graph, project)
+
+
+def test_gvsoc_catches_a_removed_dma_wait(fault_base, workdir):
+    graph, project = _mutated(fault_base, workdir, "nowait", "d2d_exec.c",
+                              lambda t: t.replace("        wait_all(&load_jobs[set]);\n", "", 1))
+    assert re.search(r"before its d2d_dma_wait|first mismatch", _caught(graph, project))
+
+
+def test_gvsoc_catches_a_prefetch_into_the_slot_being_read(fault_base, workdir):
+    graph, project = _mutated(fault_base, workdir, "slot", "d2d_exec.c",
+                              lambda t: t.replace("L->l1.x0[t->in_slot]", "L->l1.x0[0]"))
+    assert "first mismatch" in _caught(graph, project)
