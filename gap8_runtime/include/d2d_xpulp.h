@@ -18,6 +18,8 @@
  *  d2d_sdotusp4(acc, a, b)  pv.sdotusp.b: acc + sum_i (uint8)a.i * (int8)b.i         (int32)
  *  D2D_LW_POSTINC(v, p)     p.lw v, 4(p!):  v = the 4 bytes at p (4-byte aligned); p += 4 bytes
  *  D2D_LBU_POSTINC(v, p)    p.lbu v, 1(p!): v = the byte at p (zero-extended); p += 1 byte
+ *  d2d_lw_unaligned(p)      lw at any alignment: the 4 bytes at p (RI5CY splits a misaligned
+ *                           word load in two accesses; GVSoC models it)
  *  d2d_clip(x, lo, hi)      p.max + p.min:  min(max(x, lo), hi)   (lo <= hi, any int32)
  *  d2d_clipu_r(x, hi)       p.clipu:        min(max(x, 0), hi)    (hi >= 0)
  *  D2D_HWLOOP_DOT4X1(...)   lp.setup loop of n iterations, each 1 activation word x 4 weight
@@ -144,6 +146,23 @@ D2D_XPULP_INLINE int32_t d2d_clip(int32_t x, int32_t lo, int32_t hi)
 D2D_XPULP_INLINE int32_t d2d_clipu_r(int32_t x, int32_t hi)
 {
     return x < 0 ? 0 : (x > hi ? hi : x);
+}
+#endif
+
+/* A word load at any alignment: plain lw on RISC-V (both compilers), memcpy on the host. */
+#if defined(__riscv)
+D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
+{
+    uint32_t v;
+    __asm__("lw %0, 0(%1)" : "=r"(v) : "r"(p), "m"(*(const uint8_t(*)[4])p));
+    return v;
+}
+#else
+D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
+{
+    uint32_t v;
+    memcpy(&v, p, 4);
+    return v;
 }
 #endif
 
