@@ -18,9 +18,11 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import struct
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +37,8 @@ GVSOC_VERSION = "a230265"  # the GAP SDK snapshot tools/build_gvsoc.sh builds (s
 TOOLS = ("riscv64-unknown-elf-gcc", "riscv64-unknown-elf-objcopy", "riscv64-unknown-elf-size", "make")
 BUILD_DIR, PROGRAM = "build-gvsoc", "prog.elf"
 FRAMES_SECTION = ".d2d_frames"
-RUN_TIMEOUT_S = 1800
+RUN_TIMEOUT_S = 120  # per launch, plus RUN_TIMEOUT_PER_FRAME_S per frame (the FCNN takes ~5 s a frame)
+RUN_TIMEOUT_PER_FRAME_S = 60
 PERF_CORE_FIELDS = ("cycles", "instr", "ld_stall")
 
 
@@ -79,8 +82,10 @@ def frames_capacity(elf: Path) -> int:
     raise BuildError(f"{elf}: no {FRAMES_SECTION} section (not built from Makefile.gvsoc)")
 
 
-def run_elf(elf: Path, images: np.ndarray, work: Path) -> str:
-    """One GVSoC launch on `images` (they must fit the frames section); returns its output."""
+def run_elf(elf: Path, images: np.ndarray, work: Path, max_output_bytes: int, timeout_s: float | None = None) -> str:
+    """One GVSoC launch on `images` (they must fit the frames section); returns its output.
+    A program that prints more than max_output_bytes or runs past the time limit is stopped
+    (a runaway program is an error, not a hang); timeout_s overrides the default limit."""
     images = np.ascontiguousarray(images, dtype=np.uint8)
     blob = cbuild.FRAMES_MAGIC + struct.pack("<II", images.shape[0], int(np.prod(images.shape[1:]))) + images.tobytes()
     room = frames_capacity(elf)
@@ -91,16 +96,33 @@ def run_elf(elf: Path, images: np.ndarray, work: Path) -> str:
     subprocess.run(["riscv64-unknown-elf-objcopy", f"--update-section={FRAMES_SECTION}={work / 'frames.bin'}",
                     str(elf), str(run)], check=True, capture_output=True)
     cmd = [str(launcher()), f"--work-dir={work / 'gvsoc'}", "run", "--image", "--flash", "--exec", f"--binary={run}"]
-    try:
-        proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, stdin=subprocess.DEVNULL,
-                              timeout=RUN_TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        raise BuildError(f"{elf}: GVSoC run did not finish in {RUN_TIMEOUT_S} s") from None
-    log = proc.stdout + proc.stderr
+    timeout = timeout_s or RUN_TIMEOUT_S + RUN_TIMEOUT_PER_FRAME_S * images.shape[0]
+    out_path = work / "gvsoc.log"
+    with open(out_path, "wb") as out:
+        proc = subprocess.Popen(cmd, cwd=work, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True)
+        start, why = time.monotonic(), None
+        while proc.poll() is None:
+            time.sleep(0.2)
+            if out_path.stat().st_size > max_output_bytes:
+                why = f"printed more than {max_output_bytes:,} B (a runaway program)"
+            elif time.monotonic() - start > timeout:
+                why = f"did not finish in {timeout} s"
+            if why:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+                raise BuildError(f"{elf}: GVSoC run {why}")
+    log = out_path.read_text(errors="replace")
     if proc.returncode != 0:
         first = next((ln.strip() for ln in log.splitlines() if "error" in ln.lower()), log.strip()[-300:] or "(no output)")
-        raise BuildError(f"{elf}: GVSoC run failed (exit {proc.returncode}): {first}")
+        raise BuildError(f"{elf}: GVSoC run failed (exit {proc.returncode}): {first[:300]}")
     return log
+
+
+def expected_output_bytes(graph: IntGraph, n_frames: int, n_cores: int) -> int:
+    """An upper bound of what the harness prints for n_frames (hex dumps, counter lines)."""
+    dump = sum(2 * graph.tensor(layer.output).nbytes + 64 + 12 * (4 + 3 * n_cores) for layer in graph.layers)
+    return n_frames * dump + 64 * n_cores + 4096
 
 
 def parse_output(log: str, graph: IntGraph, n_frames: int, n_cores: int) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[int]]:
@@ -215,7 +237,8 @@ def run_gvsoc(graph: IntGraph, images: np.ndarray, options: dict) -> dict[str, n
     with tempfile.TemporaryDirectory(prefix="d2d_gvsoc_") as tmp:
         for start in range(0, images.shape[0], per_launch):
             chunk = images[start:start + per_launch]
-            log = run_elf(elf, chunk, Path(tmp))
+            log = run_elf(elf, chunk, Path(tmp), 2 * expected_output_bytes(graph, chunk.shape[0], n_cores),
+                          options.get("gvsoc_timeout_s"))
             out, perf, cores, stacks = parse_output(log, graph, chunk.shape[0], n_cores)
             results.append(out)
             perfs.append(perf)

@@ -20,7 +20,9 @@ import pytest
 
 from d2d_deploy import testing, verify_gvsoc
 from d2d_deploy.errors import BuildError
+from d2d_deploy.planner.measured import compare_measured, render_measured
 from d2d_deploy.planner.plan import plan_network
+from d2d_deploy.planner.report import build_report
 from d2d_deploy.targets import load_target
 from d2d_deploy.verify import verify_backend
 from test_codegen_support import assert_exact, frames, make_project
@@ -62,10 +64,10 @@ def build_reusing_kernels(project: Path, xpulp: bool = True) -> None:
         _DONOR.append(project)
 
 
-def run(project: Path, graph, images: np.ndarray, xpulp: bool = True):
+def run(project: Path, graph, images: np.ndarray, xpulp: bool = True, timeout_s: float | None = None):
     """(VerifyReport against the simulator, the backend's options with its measurements)."""
     build_reusing_kernels(project, xpulp)
-    options = {"build": str(project), "xpulp": xpulp}
+    options = {"build": str(project), "xpulp": xpulp, "gvsoc_timeout_s": timeout_s}
     outputs = verify_gvsoc.run_gvsoc(graph, images, options)
     return verify_backend(graph, images, outputs), options
 
@@ -94,6 +96,13 @@ def test_gvsoc_fcnn_default(workdir, fcnn):
     assert s["cycles_per_frame"] == pytest.approx(sum(e["cycles"] for e in s["layers"]))
     assert s["fps"] == pytest.approx(175e6 / s["cycles_per_frame"])
     assert all(0 < b <= 3400 for b in s["stack_bytes_used"])  # inside the target's core stacks
+    # report --measured pairs the same layers: estimate vs GVSoC, ratio = measured / estimate
+    plan = plan_network(fcnn, load_target("gap8"))
+    cmp = compare_measured(build_report(fcnn, plan), s)
+    assert [r["name"] for r in cmp["layers"]] == [layer.name for layer in fcnn.layers]
+    for r, e in zip(cmp["layers"], s["layers"]):
+        assert r["measured_cycles"] == e["cycles"] and r["ratio"] == pytest.approx(e["cycles"] / r["est_cycles"])
+    assert "GVSoC gap8_revc" in render_measured(cmp) and "ESTIMATE" in render_measured(cmp)
 
 
 def test_gvsoc_fcnn_8k_1core_single(workdir, fcnn):
@@ -106,7 +115,7 @@ def test_gvsoc_fcnn_8k_1core_single(workdir, fcnn):
 @pytest.mark.parametrize("i,kind", list(enumerate(KINDS)), ids=list(KINDS))
 def test_gvsoc_testing_kinds(workdir, i, kind):
     graph = testing.random_graph(kind, seed=100 + i)
-    overrides = {"l1": L1_8K, "cores": (8, 1)[i % 2], "double_buffer": i % 3 != 2}
+    overrides = {"l1": L1_8K, "cores": (8, 1)[i % 2], "double_buffer": i % 3 != 1}
     project = make_project(workdir / f"kind_{kind}", graph, overrides)
     report, _ = run(project, graph, frames(graph, 2, seed=i))
     assert_exact(report)
@@ -119,10 +128,11 @@ def test_gvsoc_kinds_cover_channel_split_and_tiling():
     for i, kind in enumerate(KINDS):
         graph = testing.random_graph(kind, seed=100 + i)
         plan = plan_network(graph, load_target("gap8", {"l1": L1_8K, "cores": (8, 1)[i % 2],
-                                                        "double_buffer": i % 3 != 2}))
+                                                        "double_buffer": i % 3 != 1}))
         for lp, layer in zip(plan.layers, graph.layers):
             tiled |= len(lp.tiles) > 1
-            split |= any(t.out_c != (0, graph.out_shape(layer)[2]) for t in lp.tiles)
+            if layer.op in ("conv", "dwconv"):
+                split |= any(t.out_c[1] - t.out_c[0] < graph.out_shape(layer)[2] for t in lp.tiles)
     assert split and tiled
 
 
@@ -157,8 +167,8 @@ def _mutated(fault_base, workdir, name: str, file: str, edit) -> tuple:
 
 
 def _caught(graph, project) -> str:
-    try:
-        report, _ = run(project, graph, frames(graph, 2, seed=9))
+    try:  # the intact program takes ~2 s of GVSoC: 30 s is a hang
+        report, _ = run(project, graph, frames(graph, 2, seed=9), timeout_s=30)
     except BuildError as exc:
         return str(exc)
     assert not report.ok, "the fault was not caught"
@@ -178,7 +188,9 @@ def test_gvsoc_catches_a_changed_weight_byte(fault_base, workdir):
 def test_gvsoc_catches_a_removed_dma_wait(fault_base, workdir):
     graph, project = _mutated(fault_base, workdir, "nowait", "d2d_exec.c",
                               lambda t: t.replace("        wait_all(&load_jobs[set]);\n", "", 1))
-    assert re.search(r"before its d2d_dma_wait|first mismatch", _caught(graph, project))
+    # caught as wrong bytes, as a job reissued before its wait, or as the runaway program the
+    # overflowing job table makes
+    assert re.search(r"before its d2d_dma_wait|first mismatch|runaway|did not finish", _caught(graph, project))
 
 
 def test_gvsoc_catches_a_prefetch_into_the_slot_being_read(fault_base, workdir):

@@ -1,6 +1,6 @@
 /* d2d_runtime.h -- the one small runtime interface the generated network code calls.
  *
- * Three backends implement it: host and rv32 share backends/common/d2d_runtime_seq.c (the
+ * Four backends implement it: host and rv32 share backends/common/d2d_runtime_seq.c (the
  * sequential emulation of the cluster) plus their own counter file in backends/host|rv32/;
  * pmsis is backends/pmsis/d2d_runtime_pmsis.c.
  *  - host : gcc on x86. DMA = memcpy done at issue time (wait checks the job was issued);
@@ -12,6 +12,10 @@
  *           them; team fork = each core id in turn; d2d_perf_read = minstret.
  *  - pmsis: GAP8 with the GAP SDK (cluster DMA, pi_cl_team_fork, pmsis_l1_malloc).
  *           Compile with -DD2D_BACKEND_PMSIS (it needs pmsis.h for the DMA job type).
+ *  - gvsoc: bare-metal GAP8, no SDK (backends/gvsoc/, run on GVSoC gap8_revc): the cluster
+ *           DMA programmed directly, asynchronous; forks on the 8 real cores; L1 at fixed
+ *           addresses; d2d_perf_read = core 0's cycle counter, d2d_perf_dma = its cycles
+ *           waiting in d2d_dma_wait. Built with -DD2D_BACKEND_GVSOC (Makefile.gvsoc).
  *
  * Execution model (all backends): the per-layer tile loop runs on ONE core (the cluster
  * master, core 0): it issues DMA, waits, and calls d2d_team_fork(n_cores, fn, arg) for the

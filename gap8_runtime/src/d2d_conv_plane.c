@@ -92,6 +92,7 @@ D2D_INLINE void plane3x3_row(const uint8_t *r0, const uint8_t *r1, const uint8_t
     const uint8_t *r0, const uint8_t *r1, const uint8_t *r2, int32_t ips, int32_t n,   \
         const int32_t W[9], int32_t lambda, int32_t shift, int32_t lo, int32_t hi, uint8_t *o, \
         int32_t ostride
+#ifndef D2D_USE_XPULP /* with Xpulp, conv_c1_xpulp runs instead */
 D2D_NOINLINE void plane_c1_u8_lo0(D2D_PLANE_ARGS)
 {
     (void)ips; (void)lo;
@@ -112,6 +113,7 @@ D2D_NOINLINE void plane_c1_s8(D2D_PLANE_ARGS)
     (void)ips;
     plane3x3_row(r0, r1, r2, 1, n, W, lambda, shift, lo, hi, o, ostride, 1);
 }
+#endif
 D2D_NOINLINE void plane_dw_u8(D2D_PLANE_ARGS)
 {
     plane3x3_row(r0, r1, r2, ips, n, W, lambda, shift, lo, hi, o, ostride, 0);
@@ -162,11 +164,101 @@ D2D_INLINE void d2d_interior_cols_3x3(const d2d_tile_geom_t *g, int32_t *lo, int
         *hi = *lo;
 }
 
+#ifdef D2D_USE_XPULP
+#define D2D_C1_CHUNK 16 /* output channels whose packed weight rows one pass keeps (192 B of stack) */
+
+/* Xpulp path of the single-input-channel 3x3 stride-1 conv, output row oh, interior columns
+ * [ow_lo, ow_end): a window row is 3 input bytes, read as one word (unaligned lw) whose 4th
+ * lane meets a zero weight lane, so an output is 3 sdot4 of (window-row word, packed weight-row
+ * word); a pass takes 2 pixels, whose 6 words serve every channel, and each channel's 3 weight
+ * words serve both. ow_end excludes the last interior column, whose 4th lane lies past the
+ * row (past the tile on the last row). Rows in the padding get zero weight words. */
+D2D_INLINE void c1_row_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
+                             uint8_t *out, int32_t oh, int32_t ow_lo, int32_t ow_end, int sgn, int lo0)
+{
+    const int32_t in_h = g->in_h, in_w = g->in_w, out_c = g->out_c, r = oh - g->pad_top;
+    const int32_t shift = rq->shift, lo = rq->lo, hi = rq->hi;
+    uint32_t wp[3 * D2D_C1_CHUNK];
+    const uint8_t *rows[3];
+    int inside[3];
+    for (int32_t i = 0; i < 3; i++) {
+        inside[i] = r + i >= 0 && r + i < in_h;
+        rows[i] = in + (inside[i] ? r + i : 0) * in_w + ow_lo - g->pad_left;
+    }
+    for (int32_t c0 = 0; c0 < out_c; c0 += D2D_C1_CHUNK) {
+        const int32_t nc = out_c - c0 < D2D_C1_CHUNK ? out_c - c0 : D2D_C1_CHUNK;
+        const int32_t *kp = rq->kappa + c0, *lp = rq->lambda + c0;
+        for (int32_t c = 0; c < nc; c++)
+            for (int32_t i = 0; i < 3; i++) {
+                const int8_t *t = w + (c0 + c) * 9 + 3 * i;
+                wp[3 * c + i] = inside[i] ? (uint32_t)(uint8_t)t[0] | (uint32_t)(uint8_t)t[1] << 8 |
+                                                (uint32_t)(uint8_t)t[2] << 16
+                                          : 0u;
+            }
+        const uint8_t *p0 = rows[0], *p1 = rows[1], *p2 = rows[2];
+        uint8_t *o = out + (oh * g->out_w + ow_lo) * out_c + c0;
+        int32_t n = ow_end - ow_lo;
+        for (; n >= 2; n -= 2) {
+            const uint32_t a0 = d2d_lw_unaligned(p0), a1 = d2d_lw_unaligned(p1), a2 = d2d_lw_unaligned(p2);
+            const uint32_t b0 = d2d_lw_unaligned(p0 + 1), b1 = d2d_lw_unaligned(p1 + 1), b2 = d2d_lw_unaligned(p2 + 1);
+            for (int32_t c = 0; c < nc; c++) {
+                const uint32_t *wc = wp + 3 * c;
+                const int32_t sa = D2D_SDOT(D2D_SDOT(D2D_SDOT(0, a0, wc[0]), a1, wc[1]), a2, wc[2]);
+                const int32_t sb = D2D_SDOT(D2D_SDOT(D2D_SDOT(0, b0, wc[0]), b1, wc[1]), b2, wc[2]);
+                const int32_t k = kp[c], l = lp[c];
+                o[c] = (uint8_t)d2d_requant_clip(sa, k, l, shift, lo, hi, lo0);
+                o[c + out_c] = (uint8_t)d2d_requant_clip(sb, k, l, shift, lo, hi, lo0);
+            }
+            p0 += 2; p1 += 2; p2 += 2;
+            o += 2 * out_c;
+        }
+        if (n > 0) {
+            const uint32_t a0 = d2d_lw_unaligned(p0), a1 = d2d_lw_unaligned(p1), a2 = d2d_lw_unaligned(p2);
+            for (int32_t c = 0; c < nc; c++) {
+                const uint32_t *wc = wp + 3 * c;
+                const int32_t sa = D2D_SDOT(D2D_SDOT(D2D_SDOT(0, a0, wc[0]), a1, wc[1]), a2, wc[2]);
+                o[c] = (uint8_t)d2d_requant_clip(sa, kp[c], lp[c], shift, lo, hi, lo0);
+            }
+        }
+    }
+}
+
+#define D2D_C1_ROW_ARGS                                                                 \
+    const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq, uint8_t *out, \
+        int32_t oh, int32_t ow_lo, int32_t ow_end
+D2D_NOINLINE void c1_row_u8_lo0(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, in, w, rq, out, oh, ow_lo, ow_end, 0, 1); }
+D2D_NOINLINE void c1_row_u8(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, in, w, rq, out, oh, ow_lo, ow_end, 0, 0); }
+D2D_NOINLINE void c1_row_s8_lo0(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, in, w, rq, out, oh, ow_lo, ow_end, 1, 1); }
+D2D_NOINLINE void c1_row_s8(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, in, w, rq, out, oh, ow_lo, ow_end, 1, 0); }
+
+/* The single-input-channel conv, 3x3 stride 1, on rows [oh_begin, oh_end) with Xpulp: the
+ * interior (but its last column) by c1_row_*, the rest per pixel and channel, scalar. */
+static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
+                          uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn)
+{
+    const int32_t out_w = g->out_w, out_c = g->out_c;
+    int32_t ow_lo, ow_hi;
+    d2d_interior_cols_3x3(g, &ow_lo, &ow_hi);
+    const int32_t ow_end = ow_hi > ow_lo ? ow_hi - 1 : ow_lo;
+    void (*row)(D2D_C1_ROW_ARGS) = sgn ? (rq->lo == 0 ? c1_row_s8_lo0 : c1_row_s8) : (rq->lo == 0 ? c1_row_u8_lo0 : c1_row_u8);
+    for (int32_t oh = oh_begin; oh < oh_end; oh++) {
+        uint8_t *o = out + oh * out_w * out_c;
+        if (ow_end > ow_lo)
+            row(g, in, w, rq, out, oh, ow_lo, ow_end);
+        for (int32_t c = 0; c < out_c; c++) {
+            for (int32_t ow = 0; ow < ow_lo; ow++)
+                (sgn ? c1_pixel_s8 : c1_pixel_u8)(g, in, w + c * 9, rq, o + ow * out_c + c, oh, ow, c);
+            for (int32_t ow = ow_end; ow < out_w; ow++)
+                (sgn ? c1_pixel_s8 : c1_pixel_u8)(g, in, w + c * 9, rq, o + ow * out_c + c, oh, ow, c);
+        }
+    }
+}
+#endif
+
 D2D_INLINE void conv_c1(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
                         const d2d_requant_t *rq, uint8_t *out, int core_id, int n_cores, int sgn)
 {
-    const int32_t out_w = g->out_w, out_c = g->out_c;
-    int32_t oh_begin, oh_end, ow_lo, ow_hi;
+    int32_t oh_begin, oh_end;
     if (!d2d_is_3x3_s1(g)) {
         if (sgn)
             d2d_conv2d_s8_s8(g, (const int8_t *)in, w, rq, out, core_id, n_cores);
@@ -174,9 +266,14 @@ D2D_INLINE void conv_c1(const d2d_tile_geom_t *g, const uint8_t *in, const int8_
             d2d_conv2d_u8_s8(g, in, w, rq, out, core_id, n_cores);
         return;
     }
+    d2d_split(g->out_h, core_id, n_cores, &oh_begin, &oh_end);
+#ifdef D2D_USE_XPULP
+    conv_c1_xpulp(g, in, w, rq, out, oh_begin, oh_end, sgn);
+#else
+    const int32_t out_w = g->out_w, out_c = g->out_c;
+    int32_t ow_lo, ow_hi;
     const d2d_plane_fn fn = sgn ? (rq->lo == 0 ? plane_c1_s8_lo0 : plane_c1_s8)
                                 : (rq->lo == 0 ? plane_c1_u8_lo0 : plane_c1_u8);
-    d2d_split(g->out_h, core_id, n_cores, &oh_begin, &oh_end);
     d2d_interior_cols_3x3(g, &ow_lo, &ow_hi);
     for (int32_t c = 0; c < out_c; c++) {
         for (int32_t oh = oh_begin; oh < oh_end; oh++) {
@@ -190,6 +287,7 @@ D2D_INLINE void conv_c1(const d2d_tile_geom_t *g, const uint8_t *in, const int8_
                 (sgn ? c1_pixel_s8 : c1_pixel_u8)(g, in, w + c * 9, rq, o + ow * out_c + c, oh, ow, c);
         }
     }
+#endif
 }
 
 /* Scalar depthwise output pixel (oh, ow), all channels, padding bounds-checked. */

@@ -67,6 +67,15 @@ D2D_INLINE void d2d_split(int32_t n, int core_id, int n_cores, int32_t *start, i
 /* acc + the 4 lane products of the words a (activations: int8 lanes if sgn, else uint8) and
  * b (int8 weights); sgn is a constant, so this folds to one instruction. */
 #define D2D_SDOT(acc, a, b) (sgn ? d2d_sdotsp4((acc), (a), (b)) : d2d_sdotusp4((acc), (a), (b)))
+
+/* d2d_requant with the Xpulp clip: p.clipu when lo0 (the clamp's lower bound is 0), else
+ * p.max + p.min (lo0 is a constant in every caller). */
+D2D_INLINE int32_t d2d_requant_clip(int32_t acc, int32_t kappa, int32_t lambda, int32_t shift, int32_t lo,
+                                    int32_t hi, int lo0)
+{
+    const int32_t y = (kappa * acc + lambda) >> shift;
+    return lo0 ? d2d_clipu_r(y, hi) : d2d_clip(y, lo, hi);
+}
 #endif
 
 #endif /* D2D_KERNELS_INTERNAL_H */

@@ -73,6 +73,11 @@ typedef struct {
     volatile uint32_t done[D2D_MAX_CORES]; /* worker i: last generation it finished */
     volatile uint32_t bar[D2D_MAX_CORES];  /* barriers reached in this fork */
     d2d_gvsoc_core_perf_t perf[D2D_MAX_CORES];
+    /* core 0's own state, here rather than in L2 (a cluster core reads L1 in 1 cycle) */
+    uint32_t l1_size, l1_used, dma_wait_cycles, dma_forced, dma_busy, dma_next_seq;
+    int32_t in_fork;
+    d2d_dma_job_t *dma_owner[DMA_COUNTERS];
+    uint32_t dma_seq[DMA_COUNTERS];
 } l1_ctrl_t;
 
 #define CTRL ((l1_ctrl_t *)L1_BASE)
@@ -86,11 +91,6 @@ typedef char d2d_l1_fits[(D2D_L1_CTRL_BYTES + D2D_L1_HEAP_BYTES + D2D_STACK0 + (
 
 extern char __vectors[];
 
-/* core-0 state (L2) */
-static uint32_t l1_size, l1_used, dma_wait_cycles, dma_forced;
-static int in_fork;
-static d2d_dma_job_t *dma_owner[DMA_COUNTERS];
-static uint32_t dma_seq[DMA_COUNTERS], dma_next_seq;
 
 static inline uint32_t hartid(void)
 {
@@ -264,8 +264,8 @@ void d2d_gvsoc_cluster_main(int core)
 
 void d2d_runtime_init(void)
 {
-    dma_wait_cycles = 0;
-    dma_forced = 0;
+    CTRL->dma_wait_cycles = 0;
+    CTRL->dma_forced = 0;
 }
 
 int d2d_l1_init(uint32_t bytes)
@@ -274,34 +274,34 @@ int d2d_l1_init(uint32_t bytes)
         d2d_print("d2d_l1_init(%u): more than the %u B L1 tile block\n", bytes, (uint32_t)D2D_L1_HEAP_BYTES);
         return -1;
     }
-    l1_size = bytes;
-    l1_used = 0;
+    CTRL->l1_size = bytes;
+    CTRL->l1_used = 0;
     return 0;
 }
 
 void *d2d_l1_alloc(uint32_t bytes)
 {
     uint32_t take = D2D_ALIGN4(bytes);
-    if (take > l1_size - l1_used) {
-        d2d_print("d2d_l1_alloc(%u): L1 exhausted (%u of %u bytes used)\n", bytes, l1_used, l1_size);
+    if (take > CTRL->l1_size - CTRL->l1_used) {
+        d2d_print("d2d_l1_alloc(%u): L1 exhausted (%u of %u bytes used)\n", bytes, CTRL->l1_used, CTRL->l1_size);
         return NULL;
     }
-    uint8_t *p = L1_HEAP + l1_used;
-    l1_used += take;
+    uint8_t *p = L1_HEAP + CTRL->l1_used;
+    CTRL->l1_used += take;
     return p;
 }
 
 void d2d_l1_free(void *p, uint32_t bytes)
 {
     uint32_t take = D2D_ALIGN4(bytes);
-    if (take > l1_used || (uint8_t *)p != L1_HEAP + (l1_used - take))
+    if (take > CTRL->l1_used || (uint8_t *)p != L1_HEAP + (CTRL->l1_used - take))
         fail("d2d_l1_free(%p, %u): not the most recent L1 allocation", p, bytes);
-    l1_used -= take;
+    CTRL->l1_used -= take;
 }
 
 void d2d_l1_deinit(void)
 {
-    l1_size = l1_used = 0;
+    CTRL->l1_size = CTRL->l1_used = 0;
 }
 
 /* ---- DMA ------------------------------------------------------------------------------- */
@@ -311,7 +311,8 @@ static void counter_wait_free(uint32_t tid)
     while (REG32(DMA_STATUS) & (1u << tid))
         ;
     REG32(DMA_STATUS) = 1u << tid;
-    dma_owner[tid] = NULL;
+    CTRL->dma_owner[tid] = NULL;
+    CTRL->dma_busy--;
 }
 
 static void dma_issue(d2d_dma_job_t *job, uint32_t l1, uint32_t l2, uint32_t bytes, uint32_t ext2loc,
@@ -324,20 +325,17 @@ static void dma_issue(d2d_dma_job_t *job, uint32_t l1, uint32_t l2, uint32_t byt
     if (rows > 1 && (stride > DMA_2D_STRIDE_MAX || chunk > stride || chunk == 0))
         fail("%s: L2 stride %u with rows of %u bytes (mchan needs rows <= stride <= %u)", what, stride, chunk,
              DMA_2D_STRIDE_MAX);
-    uint32_t busy = 0;
-    for (uint32_t t = 0; t < DMA_COUNTERS; t++)
-        busy += dma_owner[t] != NULL;
-    if (busy == DMA_COUNTERS) { /* complete the oldest job so the allocation cannot block forever */
+    if (CTRL->dma_busy == DMA_COUNTERS) { /* complete the oldest job so the allocation cannot block forever */
         uint32_t oldest = 0;
         for (uint32_t t = 1; t < DMA_COUNTERS; t++)
-            if (dma_seq[t] - dma_seq[oldest] > 0x80000000u)
+            if (CTRL->dma_seq[t] - CTRL->dma_seq[oldest] > 0x80000000u)
                 oldest = t;
-        d2d_dma_job_t *victim = dma_owner[oldest];
+        d2d_dma_job_t *victim = CTRL->dma_owner[oldest];
         uint32_t t0 = PCCR(0);
         counter_wait_free(oldest);
-        dma_wait_cycles += PCCR(0) - t0;
+        CTRL->dma_wait_cycles += PCCR(0) - t0;
         victim->state = JOB_DONE_EARLY;
-        dma_forced++;
+        CTRL->dma_forced++;
     }
     uint32_t tid = REG32(DMA_CMD);
     uint32_t cmd = bytes | (ext2loc << 16) | (1u << 17) | ((rows > 1 ? 1u : 0u) << 18);
@@ -347,8 +345,9 @@ static void dma_issue(d2d_dma_job_t *job, uint32_t l1, uint32_t l2, uint32_t byt
     REG32(DMA_CMD) = l2;
     if (rows > 1)
         REG32(DMA_CMD) = (stride << 16) | chunk;
-    dma_owner[tid] = job;
-    dma_seq[tid] = dma_next_seq++;
+    CTRL->dma_owner[tid] = job;
+    CTRL->dma_busy++;
+    CTRL->dma_seq[tid] = CTRL->dma_next_seq++;
     job->state = JOB_ISSUED + tid;
 }
 
@@ -388,13 +387,13 @@ void d2d_dma_wait(d2d_dma_job_t *job)
         fail("d2d_dma_wait: job %p was not issued", (void *)job);
     uint32_t t0 = PCCR(0);
     counter_wait_free(job->state - JOB_ISSUED);
-    dma_wait_cycles += PCCR(0) - t0;
+    CTRL->dma_wait_cycles += PCCR(0) - t0;
     job->state = JOB_DONE;
 }
 
 uint32_t d2d_gvsoc_dma_forced_waits(void)
 {
-    return dma_forced;
+    return CTRL->dma_forced;
 }
 
 /* ---- team ------------------------------------------------------------------------------ */
@@ -404,9 +403,9 @@ void d2d_team_fork(int n_cores, void (*fn)(void *arg), void *arg)
     l1_ctrl_t *c = CTRL;
     if (n_cores < 1 || n_cores > D2D_CORES)
         fail("d2d_team_fork(%d): n_cores outside 1..%d (cores started)", n_cores, D2D_CORES);
-    if (in_fork)
+    if (CTRL->in_fork)
         fail("d2d_team_fork(%d): nested fork", n_cores);
-    in_fork = 1;
+    CTRL->in_fork = 1;
     c->fn = fn;
     c->arg = arg;
     c->n_cores = n_cores;
@@ -421,7 +420,7 @@ void d2d_team_fork(int n_cores, void (*fn)(void *arg), void *arg)
             ;
     __asm__ volatile("" ::: "memory");
     c->n_cores = 1;
-    in_fork = 0;
+    CTRL->in_fork = 0;
 }
 
 int d2d_core_id(void)
@@ -431,7 +430,7 @@ int d2d_core_id(void)
 
 int d2d_n_cores(void)
 {
-    return in_fork || d2d_core_id() != 0 ? CTRL->n_cores : 1;
+    return CTRL->in_fork || d2d_core_id() != 0 ? CTRL->n_cores : 1;
 }
 
 void d2d_barrier(void)
@@ -454,7 +453,7 @@ uint32_t d2d_perf_read(void)
 
 uint32_t d2d_perf_dma(void)
 {
-    return dma_wait_cycles;
+    return CTRL->dma_wait_cycles;
 }
 
 d2d_gvsoc_core_perf_t d2d_gvsoc_core_perf(int core)
