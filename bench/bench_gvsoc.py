@@ -11,19 +11,17 @@ no benchmark). All figures: GVSoC gap8_revc, a model of the chip, not silicon.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from d2d_deploy import testing, verify_gvsoc
+from d2d_deploy import verify_gvsoc
 from d2d_deploy.codegen.emit import generate
 from d2d_deploy.codegen.project import write_project
-from d2d_deploy.planner.plan import plan_network
-from d2d_deploy.targets import load_target
-from d2d_deploy.verify import load_frames, verify_backend
+from d2d_deploy.verify import verify_backend
+from network_args import network_arguments
 
 GOALS = (  # (what, key in the summary, comparison, value)
     ("cycles per frame, 8 cores, DMA included", "cycles_per_frame", "<=", 1.1e6),
@@ -44,23 +42,7 @@ def goal_figures(graph, summary: dict) -> dict:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", help="integer ONNX (default: the FCNN-like random graph)")
-    ap.add_argument("--frames", type=int, default=2)
-    ap.add_argument("--l1", default=None, help="L1 tile budget (bytes, 8k, ...)")
-    ap.add_argument("--cores", type=int, default=None)
-    ap.add_argument("--no-double-buffer", action="store_true")
-    ap.add_argument("--json", help="write the summary as JSON")
-    args = ap.parse_args()
-    if args.model:
-        from d2d_deploy.onnx_io import read_onnx
-
-        graph = read_onnx(args.model)
-    else:
-        graph = testing.fcnn_like_graph(seed=0)
-    overrides = {"l1": args.l1, "cores": args.cores, "double_buffer": False if args.no_double_buffer else None}
-    plan = plan_network(graph, load_target("gap8", overrides))
-    images = load_frames(graph, args.frames, seed=0)
+    args, graph, plan, images = network_arguments(__doc__.splitlines()[0])
     with tempfile.TemporaryDirectory(prefix="bench_gvsoc_") as tmp:
         project = Path(tmp) / "project"
         write_project(project, generate(graph, plan))

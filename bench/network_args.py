@@ -1,0 +1,32 @@
+"""The command line the FCNN benchmarks share (bench_rv32.py, bench_gvsoc.py): which graph
+(--model or the FCNN-like random graph), its plan for the gap8 target with the overrides
+--l1 / --cores / --no-double-buffer, and --frames uniform random frames (seed 0)."""
+from __future__ import annotations
+
+import argparse
+
+from d2d_deploy import testing
+from d2d_deploy.planner.plan import plan_network
+from d2d_deploy.targets import load_target
+from d2d_deploy.verify import load_frames
+
+
+def network_arguments(description: str):
+    """(args, graph, plan, images) from the command line."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--model", help="integer ONNX (default: the FCNN-like random graph)")
+    ap.add_argument("--frames", type=int, default=2)
+    ap.add_argument("--l1", default=None, help="L1 tile budget (bytes, 8k, ...)")
+    ap.add_argument("--cores", type=int, default=None)
+    ap.add_argument("--no-double-buffer", action="store_true")
+    ap.add_argument("--json", help="write the summary as JSON")
+    args = ap.parse_args()
+    if args.model:
+        from d2d_deploy.onnx_io import read_onnx
+
+        graph = read_onnx(args.model)
+    else:
+        graph = testing.fcnn_like_graph(seed=0)
+    overrides = {"l1": args.l1, "cores": args.cores, "double_buffer": False if args.no_double_buffer else None}
+    plan = plan_network(graph, load_target("gap8", overrides))
+    return args, graph, plan, load_frames(graph, args.frames, seed=0)
