@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,7 @@ from d2d_deploy.verify import verify_backend
 from test_codegen_support import assert_exact, frames, make_project
 
 L1_8K = 8 * 1024
+HARNESS = Path(__file__).parent / "kernel_harness"
 KINDS = ("conv3x3_s1", "conv3x3_s2", "conv5x5", "pointwise", "dwconv", "maxpool", "avgpool", "global_avgpool",
          "add", "linear", "int8_act", "decode")
 
@@ -197,3 +199,34 @@ def test_gvsoc_catches_a_prefetch_into_the_slot_being_read(fault_base, workdir):
     graph, project = _mutated(fault_base, workdir, "slot", "d2d_exec.c",
                               lambda t: t.replace("L->l1.x0[t->in_slot]", "L->l1.x0[0]"))
     assert "first mismatch" in _caught(graph, project)
+
+
+# ---- the runtime alone: barrier, 2D DMA, more jobs than DMA counters, misuse -------------
+
+def _runtime_program(fault_base, workdir, mode: int) -> subprocess.CompletedProcess:
+    """tests/kernel_harness/gvsoc_runtime_test.c built with the fault project's Makefile.gvsoc
+    (its flags and L1 layout: 8 cores) in place of the network, run on GVSoC."""
+    _, base = fault_base
+    project = workdir / f"runtime_{mode}"
+    if not project.exists():
+        shutil.copytree(base, project)
+    src = project / f"runtime_test_{mode}.c"
+    src.write_text(f"#define D2D_TEST_MODE {mode}\n" + (HARNESS / "gvsoc_runtime_test.c").read_text())
+    backend = sorted(str(p.relative_to(project)) for p in (project / "runtime/backends/gvsoc").iterdir()
+                     if p.suffix in (".c", ".S"))
+    subprocess.run(["make", "-s", "-f", "Makefile.gvsoc", f"BUILD=build-rt{mode}", f"SRCS={src.name} {' '.join(backend)}"],
+                   cwd=project, check=True, capture_output=True)
+    elf = project / f"build-rt{mode}" / "prog.elf"
+    return subprocess.run([str(verify_gvsoc.launcher()), f"--work-dir={project / 'gvsoc'}", "run", "--image", "--flash",
+                           "--exec", f"--binary={elf}"], capture_output=True, text=True, timeout=120)
+
+
+def test_gvsoc_runtime_barrier_dma_counters(fault_base, workdir):
+    proc = _runtime_program(fault_base, workdir, 1)
+    assert proc.returncode == 0 and "gvsoc runtime ok" in proc.stdout, proc.stdout[-2000:]
+
+
+@pytest.mark.parametrize("mode,message", [(2, "issued again before its d2d_dma_wait"), (3, "was not issued")])
+def test_gvsoc_runtime_stops_misuse(fault_base, workdir, mode, message):
+    proc = _runtime_program(fault_base, workdir, mode)
+    assert proc.returncode == 3 and message in proc.stdout, proc.stdout[-2000:]
