@@ -7,7 +7,10 @@ DMA) and prints the per-layer table of `verify --backend gvsoc` plus the issue's
 with its measured value. Outputs are checked against the simulator (a wrong fast program is
 no benchmark). All figures: GVSoC gap8_revc, a model of the chip, not silicon.
 
-    .venv/bin/python bench/bench_gvsoc.py [--model m.q.onnx] [--frames 2] [--l1 36700] [--cores 8] [--json out.json]
+    .venv/bin/python bench/bench_gvsoc.py [--model m.q.onnx] [--frames 2] [--l1 36700] [--cores 8] [--json out.json] [--pulp-nn]
+
+--pulp-nn also runs PULP-NN's kernels on one planned tile of each uint8 conv layer
+(bench/pulpnn_compare.py; PULP-NN from ../shared/third_party/pulp-nn or $D2D_SHARED).
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ from d2d_deploy import verify_gvsoc
 from d2d_deploy.codegen.emit import generate
 from d2d_deploy.codegen.project import write_project
 from d2d_deploy.verify import verify_backend
+import pulpnn_compare
 from network_args import network_arguments
 
 GOALS = (  # (what, key in the summary, comparison, value)
@@ -42,7 +46,7 @@ def goal_figures(graph, summary: dict) -> dict:
 
 
 def main() -> int:
-    args, graph, plan, images = network_arguments(__doc__.splitlines()[0])
+    args, graph, plan, images = network_arguments(__doc__.splitlines()[0], pulp_nn=True)
     with tempfile.TemporaryDirectory(prefix="bench_gvsoc_") as tmp:
         project = Path(tmp) / "project"
         write_project(project, generate(graph, plan))
@@ -51,6 +55,7 @@ def main() -> int:
         t0 = time.monotonic()
         outputs = verify_gvsoc.run_gvsoc(graph, images, options)
         wall = time.monotonic() - t0
+        peer = pulpnn_compare.run(project, graph, plan) if args.pulp_nn else None
     report = verify_backend(graph, images, outputs)
     summary = options["backend_data"]["gvsoc"]
     summary["bit_exact"] = report.ok
@@ -69,9 +74,13 @@ def main() -> int:
         met = got is not None and (got <= want if op == "<=" else got >= want)
         print(f"  {what}: {got:,.2f} (goal {op} {want:,g}): {'met' if met else 'NOT met'}" if got is not None
               else f"  {what}: no such layer")
+    if peer is not None:
+        summary["pulp_nn"] = peer
+        for line in pulpnn_compare.render(peer):
+            print(line)
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=1) + "\n")
-    return 0 if report.ok else 1
+    return 0 if report.ok and all(r["ours_exact"] for r in peer or []) else 1
 
 
 if __name__ == "__main__":

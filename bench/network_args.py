@@ -11,9 +11,11 @@ from d2d_deploy.targets import load_target
 from d2d_deploy.verify import load_frames
 
 
-def network_arguments(description: str):
-    """(args, graph, plan, images) from the command line."""
+def network_arguments(description: str, pulp_nn: bool = False):
+    """(args, graph, plan, images) from the command line (pulp_nn: also --pulp-nn)."""
     ap = argparse.ArgumentParser(description=description)
+    if pulp_nn:
+        ap.add_argument("--pulp-nn", action="store_true", help="also run PULP-NN on the same layer tiles")
     ap.add_argument("--model", help="integer ONNX (default: the FCNN-like random graph)")
     ap.add_argument("--frames", type=int, default=2)
     ap.add_argument("--l1", default=None, help="L1 tile budget (bytes, 8k, ...)")

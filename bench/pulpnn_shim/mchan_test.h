@@ -1,0 +1,1 @@
+/* empty: PULP-NN includes it unconditionally; PULPNN_USE_DMA is not defined */
