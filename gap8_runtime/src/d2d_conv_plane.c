@@ -164,6 +164,17 @@ D2D_INLINE void d2d_interior_cols_3x3(const d2d_tile_geom_t *g, int32_t *lo, int
         *hi = *lo;
 }
 
+/* The border columns [0, ow_lo) and [ow_hi, out_w) of output row oh, channel c, scalar. */
+D2D_INLINE void c1_border(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
+                          uint8_t *o_row, int32_t oh, int32_t c, int32_t ow_lo, int32_t ow_hi, int sgn)
+{
+    const int32_t out_c = g->out_c;
+    for (int32_t ow = 0; ow < ow_lo; ow++)
+        (sgn ? c1_pixel_s8 : c1_pixel_u8)(g, in, w + c * 9, rq, o_row + ow * out_c + c, oh, ow, c);
+    for (int32_t ow = ow_hi; ow < g->out_w; ow++)
+        (sgn ? c1_pixel_s8 : c1_pixel_u8)(g, in, w + c * 9, rq, o_row + ow * out_c + c, oh, ow, c);
+}
+
 #ifdef D2D_USE_XPULP
 #define D2D_C1_CHUNK 16 /* output channels whose packed weight rows one pass keeps (192 B of stack) */
 
@@ -245,12 +256,8 @@ static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int
         uint8_t *o = out + oh * out_w * out_c;
         if (ow_end > ow_lo)
             row(g, in, w, rq, out, oh, ow_lo, ow_end);
-        for (int32_t c = 0; c < out_c; c++) {
-            for (int32_t ow = 0; ow < ow_lo; ow++)
-                (sgn ? c1_pixel_s8 : c1_pixel_u8)(g, in, w + c * 9, rq, o + ow * out_c + c, oh, ow, c);
-            for (int32_t ow = ow_end; ow < out_w; ow++)
-                (sgn ? c1_pixel_s8 : c1_pixel_u8)(g, in, w + c * 9, rq, o + ow * out_c + c, oh, ow, c);
-        }
+        for (int32_t c = 0; c < out_c; c++)
+            c1_border(g, in, w, rq, o, oh, c, ow_lo, ow_end, sgn);
     }
 }
 #endif
@@ -281,10 +288,7 @@ D2D_INLINE void conv_c1(const d2d_tile_geom_t *g, const uint8_t *in, const int8_
             if (ow_hi > ow_lo)
                 plane3x3_out_row(fn, g, in, 1, w + c * 9, rq->kappa[c], rq->lambda[c], rq, oh, ow_lo,
                                  ow_hi, o + c, out_c);
-            for (int32_t ow = 0; ow < ow_lo; ow++)
-                (sgn ? c1_pixel_s8 : c1_pixel_u8)(g, in, w + c * 9, rq, o + ow * out_c + c, oh, ow, c);
-            for (int32_t ow = ow_hi; ow < out_w; ow++)
-                (sgn ? c1_pixel_s8 : c1_pixel_u8)(g, in, w + c * 9, rq, o + ow * out_c + c, oh, ow, c);
+            c1_border(g, in, w, rq, o, oh, c, ow_lo, ow_hi, sgn);
         }
     }
 #endif
