@@ -53,7 +53,7 @@ demo: setup
 HT := build/host-test
 host-test: setup
 	mkdir -p $(HT)
-	$(CLI) quantize --model d2d_deploy.models.fcnn:FCNN --calib random --calib-frames 16 --seed 0 --quiet --out $(HT)/fcnn.q.onnx
+	$(CLI) quantize --model d2d_drone.models.fcnn:FCNN --calib random --calib-frames 16 --seed 0 --quiet --out $(HT)/fcnn.q.onnx
 	$(CLI) codegen $(HT)/fcnn.q.onnx --target gap8 --out $(HT)/gap8
 	$(CLI) verify $(HT)/fcnn.q.onnx --build $(HT)/gap8 --backend host --inputs 32
 	$(CLI) verify $(HT)/fcnn.q.onnx --build $(HT)/gap8 --backend rv32 --inputs 2 --json $(HT)/verify_rv32.json
@@ -61,7 +61,7 @@ host-test: setup
 # The L2 budget check CI enforces: the FCNN (random init) must fit the GAP8 preset.
 budget: setup
 	mkdir -p build/budget
-	$(CLI) quantize --model d2d_deploy.models.fcnn:FCNN --calib random --calib-frames 8 --seed 0 --quiet --out build/budget/fcnn.q.onnx
+	$(CLI) quantize --model d2d_drone.models.fcnn:FCNN --calib random --calib-frames 8 --seed 0 --quiet --out build/budget/fcnn.q.onnx
 	$(CLI) report build/budget/fcnn.q.onnx --target gap8 --json build/budget/report.json
 
 clean:

@@ -1,7 +1,7 @@
 """Instructions the gap8_runtime kernels retire on the FCNN's layer shapes (rv32 under QEMU).
 
 Builds tests/kernel_harness/bench_layers.c with the kernels and the rv32 runtime
-(riscv64-unknown-elf-gcc, d2d_deploy.kernels.RV32_CFLAGS: -O3 -march=rv32imac), runs it under
+(riscv64-unknown-elf-gcc, d2d_deploy.runtime_build.RV32_CFLAGS: -O3 -march=rv32imac), runs it under
 qemu-system-riscv32 -icount shift=0, where minstret is an exact instruction count, and reports
 per layer (each layer one full-layer tile, 1 core, random data whose outputs clamp to 0 as
 after a ReLU -- 44-80% of them, reported per layer; a clamped output costs 3 instructions more
@@ -22,7 +22,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from d2d_deploy import kernels
+from d2d_deploy import runtime_build
 
 HARNESS = Path(__file__).resolve().parent.parent / "tests" / "kernel_harness"
 CC = "riscv64-unknown-elf-gcc"
@@ -30,9 +30,9 @@ CC = "riscv64-unknown-elf-gcc"
 
 def build(workdir: Path, extra_cflags: list[str]) -> Path:
     exe = workdir / "bench_layers.elf"
-    inc = [f"-I{d}" for d in kernels.runtime_include_dirs()]
-    srcs = [str(p) for p in kernels.runtime_sources("rv32")] + [str(HARNESS / "bench_layers.c")]
-    cmd = [CC, *kernels.RV32_CFLAGS, *extra_cflags, *inc, *srcs, *kernels.RV32_LINK_FLAGS, "-o", str(exe)]
+    inc = [f"-I{d}" for d in runtime_build.runtime_include_dirs()]
+    srcs = [str(p) for p in runtime_build.runtime_sources("rv32")] + [str(HARNESS / "bench_layers.c")]
+    cmd = [CC, *runtime_build.RV32_CFLAGS, *extra_cflags, *inc, *srcs, *runtime_build.RV32_LINK_FLAGS, "-o", str(exe)]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         sys.exit(f"error: the rv32 benchmark does not build:\n{res.stderr}")
@@ -40,7 +40,7 @@ def build(workdir: Path, extra_cflags: list[str]) -> Path:
 
 
 def run(exe: Path) -> list[dict]:
-    res = subprocess.run([*kernels.QEMU_RV32, str(exe)], capture_output=True, text=True, timeout=600,
+    res = subprocess.run([*runtime_build.QEMU_RV32, str(exe)], capture_output=True, text=True, timeout=600,
                          stdin=subprocess.DEVNULL)
     text = res.stdout + res.stderr  # semihosting output lands on QEMU's stderr when not a tty
     if res.returncode != 0 or "done" not in text:
@@ -63,7 +63,7 @@ def report(layers: list[dict], cflags: list[str]) -> dict:
     instr = sum(x["instructions"] for x in layers)
     conv_instr = sum(x["instructions"] for x in layers if x["macs"])
     return {"target": "rv32imac under qemu-system-riscv32 -icount shift=0 (minstret)",
-            "cflags": kernels.RV32_CFLAGS + cflags, "layers": layers,
+            "cflags": runtime_build.RV32_CFLAGS + cflags, "layers": layers,
             "frame": {"macs": macs, "instructions": instr, "instr_per_mac_conv_layers": round(conv_instr / macs, 3),
                       "instr_per_mac_incl_decode": round(instr / macs, 3)}}
 
@@ -86,7 +86,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="write the results as JSON to this file")
     ap.add_argument("--cflags", default="", help="extra compiler flags (quoted string)")
     args = ap.parse_args()
-    for tool in (CC, kernels.QEMU_RV32[0]):
+    for tool in (CC, runtime_build.QEMU_RV32[0]):
         if shutil.which(tool) is None:
             sys.exit(f"error: {tool} not found (run `make setup`)")
     extra = shlex.split(args.cflags)

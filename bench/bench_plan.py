@@ -1,13 +1,15 @@
 """Planning time per layer and per network (the planner must plan a layer in well under 1 s).
 
 Usage: python bench/bench_plan.py [model.q.onnx] [--repeat N]
-Without a model it plans d2d_deploy.testing.fcnn_like_graph(0) (the FCNN's shapes), under the
+Without a model it plans tests/random_graphs.py fcnn_like_graph(0) (the FCNN's shapes), under the
 default L1 tile budget and forced tiling (8 KiB, 4 KiB), double-buffered and not.
 """
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 from d2d_deploy.planner.plan import plan_layer, plan_network
 from d2d_deploy.targets import load_target
@@ -23,7 +25,8 @@ def main() -> None:
 
         graph = read_onnx(args.model)
     else:
-        from d2d_deploy.testing import fcnn_like_graph
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test graphs
+        from random_graphs import fcnn_like_graph
 
         graph = fcnn_like_graph(0)
     for overrides in ({}, {"l1": "8k"}, {"l1": "4k"}, {"double_buffer": False}):

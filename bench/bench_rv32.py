@@ -1,6 +1,6 @@
 """The FCNN on RV32 under QEMU: retired instructions per layer, per MAC and per frame.
 
-Generates the full project for an FCNN graph (default: d2d_deploy.testing.fcnn_like_graph,
+Generates the full project for an FCNN graph (default: tests/random_graphs.py fcnn_like_graph,
 random int8 weights; or --model model.q.onnx), builds it for rv32 (riscv64-unknown-elf-gcc
 -march=rv32imac -mabi=ilp32 -O3), runs N frames under qemu-system-riscv32 -icount shift=0 and
 prints, from minstret: each layer's kernel instructions (inside the compute forks), the DMA
@@ -17,14 +17,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-from d2d_deploy import testing
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test graphs
+import random_graphs as testing  # noqa: E402
 from d2d_deploy.codegen import build as cbuild
 from d2d_deploy.codegen.emit import generate
 from d2d_deploy.codegen.project import write_project
 from d2d_deploy.planner.plan import plan_network
 from d2d_deploy.targets import load_target
 from d2d_deploy.verify import load_frames, verify_backend
-from d2d_deploy.verify_c import perf_summary, render_perf
+from d2d_deploy.verify.c_backends import perf_summary, render_perf
 
 
 def main() -> int:

@@ -1,4 +1,4 @@
-"""Benchmark of the synthetic renderer: frames/s of d2d_deploy.data.render_frames on one core.
+"""Benchmark of the synthetic renderer: frames/s of d2d_drone.data.render_frames on one core.
 
 Prints JSON first, then one line of text. Wall-clock frames/s depends on what else runs on
 the machine; frames per CPU-second (process time) is the steadier figure. The renderer keeps
@@ -12,7 +12,7 @@ import argparse
 import json
 import time
 
-from d2d_deploy.data import render_frames
+from d2d_drone.data import render_frames
 
 
 def main() -> None:

@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from d2d_deploy.data import load_dataset
-from d2d_deploy.models import decode_maps, load_checkpoint
+from d2d_drone.data import load_dataset
+from d2d_drone.models import decode_maps, load_checkpoint
 from d2d_deploy.quant import quantize_model
-from d2d_deploy.quant.accuracy import accuracy_table
+from d2d_drone.accuracy import accuracy_table
 from d2d_deploy.quant.report import render_accuracy
 
 OUT = Path(__file__).resolve().parent / "out"

@@ -50,15 +50,15 @@ def run(args: list[str]) -> float:
 
 def crop_rows() -> tuple[int, int]:
     """The frame rows the Frontnet baseline sees: [first, last] of its central crop."""
-    from d2d_deploy.models.frontnet import Frontnet
+    from d2d_drone.models.frontnet import Frontnet
     net = Frontnet()
     return net.crop_top, net.crop_top + net.config.input_h - 1
 
 
 def metrics_inside_crop(ckpt: Path, test_h5: Path) -> dict:
     """paper_metrics on the test frames whose target centre lies in the Frontnet's crop rows."""
-    from d2d_deploy.evaluate import evaluate_checkpoint
-    from d2d_deploy.metrics import paper_metrics
+    from d2d_drone.evaluate import evaluate_checkpoint
+    from d2d_drone.metrics import paper_metrics
     report, pred, gt = evaluate_checkpoint(ckpt, test_h5)
     first, last = crop_rows()
     keep = (np.asarray(gt["v"]) >= first - 0.5) & (np.asarray(gt["v"]) < last + 0.5)
@@ -157,7 +157,7 @@ def main() -> None:
     summary = {"train_frames": args.train_frames, "test_frames": args.test_frames, "train_seed": args.train_seed,
                "test_seed": args.test_seed, "epochs": args.epochs, "batch": args.batch, "lr": lr,
                "results": results, "fcnn_goals": goals}
-    from d2d_deploy.evaluate import write_json
+    from d2d_drone.evaluate import write_json
     write_json(summary, OUT / "train_results.json")
     text = (f"Test set: {args.test_frames} frames rendered with seed {args.test_seed}; training set: "
             f"{args.train_frames} frames, seed {args.train_seed} (5% val); both trained {args.epochs} epochs, batch "

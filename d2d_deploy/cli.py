@@ -1,5 +1,7 @@
 """The `d2d-deploy` command line: one short driver; each command lives in d2d_deploy/commands/.
 
+The toolchain's commands (quantize, report, codegen, verify) are listed after those a task
+package registers through d2d_deploy.plugins (d2d_drone: info, synth, train, evaluate).
 Commands are imported only when invoked, so `d2d-deploy report` does not pay for torch.
 User errors (D2DError) print as one line `error: ...` and exit 2; a verification mismatch
 (VerificationError) prints its report line and exits 1. No tracebacks for either.
@@ -11,21 +13,23 @@ import sys
 
 import click
 
+from d2d_deploy import plugins
 from d2d_deploy.errors import D2DError, VerificationError
 
 # command name -> module under d2d_deploy.commands defining a click command of that name,
-# in pipeline order (the order `--help` lists them).
-COMMANDS = ("info", "synth", "train", "evaluate", "quantize", "report", "codegen", "verify")
+# in pipeline order (the order `--help` lists them, after the task's commands).
+COMMANDS = ("quantize", "report", "codegen", "verify")
 
 
 class LazyGroup(click.Group):
     def list_commands(self, ctx: click.Context) -> list[str]:
-        return list(COMMANDS)
+        return [*plugins.commands(), *COMMANDS]
 
     def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
-        if name not in COMMANDS:
-            return None
-        return getattr(importlib.import_module(f"d2d_deploy.commands.{name}"), name)
+        if name in COMMANDS:
+            return getattr(importlib.import_module(f"d2d_deploy.commands.{name}"), name)
+        task_command = plugins.commands().get(name)
+        return task_command.load() if task_command is not None else None
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

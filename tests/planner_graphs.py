@@ -60,7 +60,7 @@ class GraphBuilder:
 
 
 def fcnn_graph() -> IntGraph:
-    """The FCNN's shapes (d2d_deploy/models/fcnn.py at width 1, 160x160) + decode."""
+    """The FCNN's shapes (d2d_drone/models/fcnn.py at width 1, 160x160) + decode."""
     g = GraphBuilder("fcnn", (160, 160, 1))
     x = g.conv("conv1", "input", 8)
     x = g.conv("conv2", x, 8, s=2)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from d2d_deploy import testing
+import random_graphs as testing
 from d2d_deploy.codegen import build as cbuild
 from d2d_deploy.codegen.emit import generate
 from d2d_deploy.codegen.layer_sources import layer_sources

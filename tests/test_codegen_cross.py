@@ -4,7 +4,7 @@ numpy simulator on every layer; instruction counts and ELF sizes are reported.
 Covering subset of the configuration space (not the full cross product):
   FCNN-like: default target (36.7 KB L1, 8 cores, double-buffered), 8 KiB / 1 core / single,
              8 KiB / 2 cores / double;
-  every d2d_deploy.testing kind at 8 KiB with cores 8/1/2 and double buffering alternating;
+  every tests/random_graphs.py kind at 8 KiB with cores 8/1/2 and double buffering alternating;
   every testnets.TEST_NETWORKS network at 8 KiB, 8 cores, double-buffered.
 """
 from __future__ import annotations
@@ -14,10 +14,10 @@ import shutil
 import numpy as np
 import pytest
 
-from d2d_deploy import testing
+import random_graphs as testing
 from d2d_deploy.codegen import build as cbuild
 from d2d_deploy.errors import BuildError
-from d2d_deploy.verify_c import perf_summary
+from d2d_deploy.verify.c_backends import perf_summary
 from test_codegen_support import (assert_exact, build_shared, frames, make_project, quantized_test_network,
                                   run_and_compare, zoo_names)
 

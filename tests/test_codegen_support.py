@@ -73,7 +73,7 @@ def assert_exact(report) -> None:
 
 
 def zoo_names() -> list[str]:
-    from d2d_deploy.testnets import TEST_NETWORKS
+    from testnets import TEST_NETWORKS
 
     return sorted(TEST_NETWORKS)
 
@@ -81,7 +81,7 @@ def zoo_names() -> list[str]:
 def quantized_test_network(name: str):
     """A TEST_NETWORKS network, random-init, quantized on 8 random calibration frames."""
     from d2d_deploy import quantize
-    from d2d_deploy.testnets import TEST_NETWORKS
+    from testnets import TEST_NETWORKS
 
     factory, shape = TEST_NETWORKS[name]
     return quantize(factory(seed=0), calib="random", input_shape=shape, calib_frames=8, progress=False)

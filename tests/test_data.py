@@ -1,4 +1,4 @@
-"""Tests of d2d_deploy.data: camera, ground-truth maps, HDF5 schema/loader, renderer, `synth` CLI.
+"""Tests of d2d_drone.data: camera, ground-truth maps, HDF5 schema/loader, renderer, `synth` CLI.
 
 Expected values are derived independently: closed-form disc areas, a supersampled disc
 rasterized here, the dark-pixel centroid of clean renders, hand-built HDF5 files.
@@ -13,9 +13,9 @@ import h5py
 import numpy as np
 import pytest
 
-from d2d_deploy.data import (SCHEMA, Camera, D2DDataset, assign_split, gt_maps, load_dataset, render_frames,
+from d2d_drone.data import (SCHEMA, Camera, D2DDataset, assign_split, gt_maps, load_dataset, render_frames,
                              save_dataset)
-from d2d_deploy.data.drone import sample_poses
+from d2d_drone.data.drone import sample_poses
 from d2d_deploy.errors import DataError
 
 DISC_CELL = math.pi * 16 / 64  # a whole radius-4 disc inside one 8x8 cell
@@ -204,7 +204,7 @@ def test_rendered_body_centre_lands_on_the_projection():
 
 def test_projected_ellipsoid_outline_touches_the_projected_surface():
     """The dual-conic outline of each body part vs its 3D surface points projected one by one."""
-    from d2d_deploy.data import drone
+    from d2d_drone.data import drone
     pose = np.array([[0.12, -0.08, 0.45, 0.7, 0.15, -0.1]])
     cam = Camera()
     prims = drone.drone_primitives(pose, cam, np.zeros(1), np.zeros(1))

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from d2d_deploy import kernels, sim
+from d2d_deploy import kernel_select, runtime_build, sim
 from d2d_deploy.ir import Layer, conv_out_size
 
 HARNESS = Path(__file__).parent / "kernel_harness"
@@ -278,7 +278,7 @@ def all_cases() -> list[Case]:
 
 def compile_objects(cc: str, jobs: list[tuple[Path, list[str], Path]]) -> list[Path]:
     """Compile each (source, flags, object) job, two at a time (the sanitizer builds are slow)."""
-    inc = [f"-I{d}" for d in kernels.runtime_include_dirs()]
+    inc = [f"-I{d}" for d in runtime_build.runtime_include_dirs()]
 
     def one(job: tuple[Path, list[str], Path]) -> Path:
         src, cflags, obj = job
@@ -336,7 +336,7 @@ def host_drivers(tmp_path_factory) -> dict[str, Path]:
     if shutil.which("gcc") is None:
         pytest.skip("gcc not installed")
     tmp = tmp_path_factory.mktemp("kernels_host")
-    sources = kernels.runtime_sources("host") + [HARNESS / "kernel_driver.c"]
+    sources = runtime_build.runtime_sources("host") + [HARNESS / "kernel_driver.c"]
     simd = [p for p in sources if "D2D_USE_XPULP" in p.read_text()]
     assert {p.name for p in simd} == {"d2d_conv.c", "d2d_linear.c"}, "Xpulp paths moved: update this test"
     objects = compile_objects("gcc", [(p, XPULP_FLAGS, tmp / "xpulp" / f"{p.stem}.o") for p in simd]
@@ -369,15 +369,15 @@ def test_reference_catches_a_wrong_kernel(cases, host_drivers):
 
 
 def test_kernel_function_rule():
-    assert kernels.kernel_function("conv", (3, 3), 1, ["uint8"]) == "d2d_conv2d_c1_u8_s8"
-    assert kernels.kernel_function("conv", (1, 1), 1, ["uint8"]) == "d2d_conv1x1_u8_s8"
-    assert kernels.kernel_function("conv", (3, 3), 8, ["int8"]) == "d2d_conv2d_s8_s8"
-    assert kernels.kernel_function("add", (1, 1), 8, ["int8", "uint8"]) == "d2d_add_s8_u8"
-    assert kernels.kernel_function("decode", (1, 1), 3, ["int8"]) == "d2d_decode_s8"
-    header = (kernels.RUNTIME_DIR / "include" / "d2d_kernels.h").read_text()
+    assert kernel_select.kernel_function("conv", (3, 3), 1, ["uint8"]) == "d2d_conv2d_c1_u8_s8"
+    assert kernel_select.kernel_function("conv", (1, 1), 1, ["uint8"]) == "d2d_conv1x1_u8_s8"
+    assert kernel_select.kernel_function("conv", (3, 3), 8, ["int8"]) == "d2d_conv2d_s8_s8"
+    assert kernel_select.kernel_function("add", (1, 1), 8, ["int8", "uint8"]) == "d2d_add_s8_u8"
+    assert kernel_select.kernel_function("decode", (1, 1), 3, ["int8"]) == "d2d_decode_s8"
+    header = (runtime_build.RUNTIME_DIR / "include" / "d2d_kernels.h").read_text()
     for name in KERNEL_IDS:
         assert f" {name}(" in header, name
-    assert all(kernels.scratch_bytes(op, (3, 3), 8, 8) == 0 for op in ("conv", "dwconv", "linear", "maxpool"))
+    assert all(kernel_select.scratch_bytes(op, (3, 3), 8, 8) == 0 for op in ("conv", "dwconv", "linear", "maxpool"))
 
 
 @pytest.fixture(scope="module")
@@ -385,7 +385,7 @@ def runtime_driver_host(tmp_path_factory) -> Path:
     if shutil.which("gcc") is None:
         pytest.skip("gcc not installed")
     tmp = tmp_path_factory.mktemp("runtime_host")
-    sources = [p for p in kernels.runtime_sources("host") if "backends" in p.parts] + [HARNESS / "runtime_driver.c"]
+    sources = [p for p in runtime_build.runtime_sources("host") if "backends" in p.parts] + [HARNESS / "runtime_driver.c"]
     objects = compile_objects("gcc", [(p, HOST_FLAGS, tmp / f"{p.stem}.o") for p in sources])
     return link(tmp / "runtime_driver", "gcc", HOST_FLAGS, objects)
 
@@ -410,12 +410,12 @@ def test_host_runtime_catches_misuse(runtime_driver_host, mode, message):
 @pytest.mark.cross
 def test_rv32_runtime_counts_dma(tmp_path):
     """The rv32 runtime's DMA emulation, fork and minstret counters under QEMU."""
-    if shutil.which("riscv64-unknown-elf-gcc") is None or shutil.which(kernels.QEMU_RV32[0]) is None:
+    if shutil.which("riscv64-unknown-elf-gcc") is None or shutil.which(runtime_build.QEMU_RV32[0]) is None:
         pytest.skip("riscv64-unknown-elf-gcc or qemu-system-riscv32 not installed")
-    sources = [p for p in kernels.runtime_sources("rv32") if "backends" in p.parts] + [HARNESS / "runtime_driver.c"]
-    objects = compile_objects("riscv64-unknown-elf-gcc", [(p, kernels.RV32_CFLAGS, tmp_path / f"{p.stem}.o") for p in sources])
-    exe = link(tmp_path / "runtime.elf", "riscv64-unknown-elf-gcc", kernels.RV32_CFLAGS + kernels.RV32_LINK_FLAGS, objects)
-    qemu = [a + ",arg=ok" if a.startswith("enable=on") else a for a in kernels.QEMU_RV32]
+    sources = [p for p in runtime_build.runtime_sources("rv32") if "backends" in p.parts] + [HARNESS / "runtime_driver.c"]
+    objects = compile_objects("riscv64-unknown-elf-gcc", [(p, runtime_build.RV32_CFLAGS, tmp_path / f"{p.stem}.o") for p in sources])
+    exe = link(tmp_path / "runtime.elf", "riscv64-unknown-elf-gcc", runtime_build.RV32_CFLAGS + runtime_build.RV32_LINK_FLAGS, objects)
+    qemu = [a + ",arg=ok" if a.startswith("enable=on") else a for a in runtime_build.QEMU_RV32]
     res = subprocess.run([*qemu, str(exe)], capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
     out = res.stdout + res.stderr
     assert res.returncode == 0 and "ok dma_counter" in out, out
@@ -425,7 +425,7 @@ def test_rv32_runtime_counts_dma(tmp_path):
 @pytest.mark.cross
 def test_conv_tile_bit_exact_on_rv32(tmp_path):
     """A multi-core conv tile (and a single-channel one) under QEMU, bit-exact with the sim."""
-    if shutil.which("riscv64-unknown-elf-gcc") is None or shutil.which(kernels.QEMU_RV32[0]) is None:
+    if shutil.which("riscv64-unknown-elf-gcc") is None or shutil.which(runtime_build.QEMU_RV32[0]) is None:
         pytest.skip("riscv64-unknown-elf-gcc or qemu-system-riscv32 not installed")
     rng = np.random.default_rng(7)
     cases = [conv_case(rng, "rv32_conv3x3s2", "d2d_conv2d_u8_s8", "u8", 8, (21, 17), 8, 12, (3, 3), (2, 2),
@@ -433,9 +433,9 @@ def test_conv_tile_bit_exact_on_rv32(tmp_path):
              conv_case(rng, "rv32_conv_s8_c5", "d2d_conv2d_s8_s8", "s8", 3, (9, 11), 5, 7, (3, 3), (1, 1),
                        (1, 0, 1, 1), clamp=(-128, 127)),
              conv_case(rng, "rv32_c1", "d2d_conv2d_c1_u8_s8", "u8", 2, (12, 13), 1, 8, (3, 3), (1, 1), (1, 1, 1, 1))]
-    objects = compile_objects("riscv64-unknown-elf-gcc", [(p, kernels.RV32_CFLAGS, tmp_path / f"{p.stem}.o")
-                                                          for p in kernels.runtime_sources("rv32") + [HARNESS / "kernel_driver.c"]])
-    exe = link(tmp_path / "driver.elf", "riscv64-unknown-elf-gcc", kernels.RV32_CFLAGS + kernels.RV32_LINK_FLAGS, objects)
+    objects = compile_objects("riscv64-unknown-elf-gcc", [(p, runtime_build.RV32_CFLAGS, tmp_path / f"{p.stem}.o")
+                                                          for p in runtime_build.runtime_sources("rv32") + [HARNESS / "kernel_driver.c"]])
+    exe = link(tmp_path / "driver.elf", "riscv64-unknown-elf-gcc", runtime_build.RV32_CFLAGS + runtime_build.RV32_LINK_FLAGS, objects)
     # argv through semihosting (picolibc puts its own argv[0] first)
-    qemu = [a + ",arg=cases.bin,arg=out.bin" if a.startswith("enable=on") else a for a in kernels.QEMU_RV32]
+    qemu = [a + ",arg=cases.bin,arg=out.bin" if a.startswith("enable=on") else a for a in runtime_build.QEMU_RV32]
     check(cases, run_cases([*qemu, str(exe)], tmp_path, cases))

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from d2d_deploy.metrics import in_view, led_auc_bounds, paper_metrics, pearson, pixel_errors, r2, roc_auc, roc_curve
+from d2d_drone.metrics import in_view, led_auc_bounds, paper_metrics, pearson, pixel_errors, r2, roc_auc, roc_curve
 
 
 def brute_force_auc(labels, scores):

@@ -2,7 +2,7 @@ import torch
 from click.testing import CliRunner
 
 from d2d_deploy.cli import cli
-from d2d_deploy.models import FCNN, Frontnet, build_model, count_macs, count_params, decode_maps
+from d2d_drone.models import FCNN, Frontnet, build_model, count_macs, count_params, decode_maps
 
 
 def test_fcnn_macs_and_params_match_the_reconstruction_table():

@@ -14,7 +14,7 @@ from d2d_deploy import __version__, sim
 from d2d_deploy.errors import OnnxFormatError
 from d2d_deploy.onnx_io import INTEGER_OPS, read_onnx, value_info, write_onnx
 from d2d_deploy.onnx_io.metadata import from_jsonable, to_jsonable
-from d2d_deploy.testing import KINDS, assert_graphs_equal, fcnn_like_graph, random_graph, test_images
+from random_graphs import KINDS, assert_graphs_equal, fcnn_like_graph, random_graph, test_images
 from cli_runner import run_cli
 
 GRAPHS = [(kind, seed) for kind in KINDS for seed in (0, 1, 2)] + [("fcnn", 0), ("fcnn", 1)]
@@ -287,7 +287,7 @@ def test_changed_weight_is_read_as_the_new_weight(written, tmp_path):
 
 def test_quantizer_test_networks_round_trip_and_match_onnxruntime(tmp_path):
     """Integration with the quantizer (H3): its graphs of the test-network zoo, rung 3 on each."""
-    testnets = pytest.importorskip("d2d_deploy.testnets")
+    testnets = pytest.importorskip("testnets")
     from d2d_deploy import quantize
     from d2d_deploy.verify import run_onnxruntime
 

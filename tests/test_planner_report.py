@@ -15,7 +15,7 @@ from test_planner_target import run_cli
 
 @pytest.fixture(scope="module")
 def fcnn_onnx(tmp_path_factory):
-    from d2d_deploy.testing import fcnn_like_graph
+    from random_graphs import fcnn_like_graph
 
     path = tmp_path_factory.mktemp("model") / "fcnn.q.onnx"
     fcnn_like_graph(0).to_onnx(path)

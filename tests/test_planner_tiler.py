@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from d2d_deploy import kernels
+from d2d_deploy import kernel_select
 from d2d_deploy.errors import BudgetError
 from d2d_deploy.planner.l1 import l1_usage
 from d2d_deploy.planner.plan import plan_layer, plan_network
@@ -74,7 +74,7 @@ def expected_l1(graph, layer, tiles, target):
     w_b = tc * per_c + (768 if layer.op == "decode" else 0)
     kl = 8 * tc if layer.op in ("conv", "dwconv", "linear", "avgpool") else 0
     in_c_tile = max(t.in_c[1] - t.in_c[0] for t in tiles)
-    scratch = kernels.scratch_bytes(layer.op, layer.kernel, in_c_tile, target["cores"])
+    scratch = kernel_select.scratch_bytes(layer.op, layer.kernel, in_c_tile, target["cores"])
     buffers = 2 if target["double_buffer"] and len(tiles) > 1 else 1
     word = lambda n: (n + 3) // 4 * 4  # noqa: E731  (L1 buffers are word-aligned)
     return buffers * (word(in_b // n_in) * n_in + word(out_b) + word(w_b) + kl) + word(scratch)
@@ -169,7 +169,7 @@ def test_too_big_layer_names_layer_and_bytes():
     graph = g.build()
     # Smallest tile 1x1x1 (several tiles, so double-buffered): input 3x3x256 = 2,304, output 1
     # (a 4-byte word), weights 2,304, kappa/lambda 8 -> 2 x 4,620 = 9,240, + the kernel's scratch.
-    scratch = (kernels.scratch_bytes("conv", (3, 3), 256, 8) + 3) // 4 * 4
+    scratch = (kernel_select.scratch_bytes("conv", (3, 3), 256, 8) + 3) // 4 * 4
     with pytest.raises(BudgetError) as err:
         plan_layer(graph, graph.layer("wide"), load_target("gap8", {"l1": "4k"}))
     msg = str(err.value)
@@ -186,7 +186,7 @@ def test_single_tile_layer_is_not_double_buffered():
     lp = plan_layer(graph, graph.layer("c"), load_target("gap8", {}))
     assert len(lp.tiles) == 1 and lp.l1.buffers == 1
     # 8x8x8 in + 8x8x8 out + 8x72 weights + 8x8 kappa/lambda, + the kernel's scratch
-    assert lp.l1.total == 512 + 512 + 576 + 64 + (kernels.scratch_bytes("conv", (3, 3), 8, 8) + 3) // 4 * 4
+    assert lp.l1.total == 512 + 512 + 576 + 64 + (kernel_select.scratch_bytes("conv", (3, 3), 8, 8) + 3) // 4 * 4
 
 
 def test_plan_layer_is_fast_on_a_large_layer():

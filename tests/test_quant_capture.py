@@ -9,8 +9,8 @@ from d2d_deploy.errors import QuantizationError, UnsupportedError
 from d2d_deploy.quant.capture import capture
 from d2d_deploy.quant.fakequant import QuantNet
 from d2d_deploy.quant.fold import fold_batchnorm
-from d2d_deploy.quant.supported import DOC_PATH, render
-from d2d_deploy.testnets import TEST_NETWORKS
+from d2d_deploy.quant.support_doc import DOC_PATH, render
+from testnets import TEST_NETWORKS
 
 
 def _float_net(model, shape):
@@ -18,7 +18,7 @@ def _float_net(model, shape):
 
 
 def test_supported_ops_doc_is_the_generated_text():
-    assert DOC_PATH.read_text() == render(), "run: python -m d2d_deploy.quant.supported --write"
+    assert DOC_PATH.read_text() == render(), "run: python -m d2d_deploy.quant.support_doc --write"
 
 
 @pytest.mark.parametrize("bias", [False, True])

@@ -9,7 +9,7 @@ import torch
 
 import d2d_deploy
 from d2d_deploy import sim
-from d2d_deploy.models import FCNN, Frontnet, save_checkpoint
+from d2d_drone.models import FCNN, Frontnet, save_checkpoint
 from d2d_deploy.onnx_io import read_onnx
 from cli_runner import run_cli
 
@@ -95,7 +95,7 @@ def test_user_model_via_factory_and_python_api(monkeypatch, capsys, tmp_path, us
 
 
 def test_frontnet_is_quantized_on_its_crop(tmp_path):
-    from d2d_deploy.data import render_frames
+    from d2d_drone.data import render_frames
 
     model = Frontnet().eval()
     frames = render_frames(4, seed=1, progress=False).image
@@ -144,7 +144,7 @@ def test_user_errors_exit_2_with_one_line_and_write_nothing(monkeypatch, capsys,
 
 
 def test_empty_calibration_file_is_an_error(monkeypatch, capsys, tmp_path, fcnn_ckpt):
-    from d2d_deploy.data import render_frames, save_dataset
+    from d2d_drone.data import render_frames, save_dataset
 
     empty = tmp_path / "empty.h5"
     save_dataset(render_frames(0, seed=0, progress=False), empty)
@@ -164,7 +164,7 @@ def test_calibration_frames_smaller_than_the_input_are_an_error(tmp_path):
 
 @pytest.mark.slow
 def test_qat_fine_tunes_and_rederives(tmp_path):
-    from d2d_deploy.data import render_frames
+    from d2d_drone.data import render_frames
     from d2d_deploy.quant import quantize_model
 
     data = render_frames(32, seed=2, progress=False)
@@ -180,7 +180,7 @@ def test_qat_fine_tunes_and_rederives(tmp_path):
 
 
 def test_eval_data_adds_the_accuracy_table(monkeypatch, capsys, tmp_path, fcnn_ckpt):
-    from d2d_deploy.data import render_frames, save_dataset
+    from d2d_drone.data import render_frames, save_dataset
 
     data = tmp_path / "test.h5"
     save_dataset(render_frames(8, seed=3, progress=False), data)

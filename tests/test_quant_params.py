@@ -13,7 +13,7 @@ from d2d_deploy.errors import QuantizationError
 from d2d_deploy.quant.capture import capture
 from d2d_deploy.quant.fakequant import QuantNet
 from d2d_deploy.quant.lower import to_intgraph
-from d2d_deploy.quant.params import derive_params
+from d2d_deploy.quant.int_params import derive_params
 
 LIMIT = 2**31
 

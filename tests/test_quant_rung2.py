@@ -12,9 +12,9 @@ import pytest
 import torch
 
 from d2d_deploy import sim
-from d2d_deploy.models import FCNN, decode_maps, load_checkpoint
+from d2d_drone.models import FCNN, decode_maps, load_checkpoint
 from d2d_deploy.quant import quantize_model
-from d2d_deploy.testnets import TEST_NETWORKS
+from testnets import TEST_NETWORKS
 
 TRAINED = Path(__file__).resolve().parents[1] / "bench" / "out" / "fcnn.pt"
 
@@ -84,7 +84,7 @@ def _fcnn_with_bn_stats(frames: np.ndarray) -> FCNN:
 
 @pytest.fixture(scope="module")
 def fcnn_case():
-    from d2d_deploy.data import render_frames
+    from d2d_drone.data import render_frames
 
     calib = render_frames(32, seed=5, progress=False).image
     test = render_frames(64, seed=6, progress=False).image
@@ -149,7 +149,7 @@ def test_other_calibration_methods_stay_exact(method):
 
 @pytest.mark.skipif(not TRAINED.exists(), reason="no trained checkpoint at bench/out/fcnn.pt")
 def test_trained_fcnn_fake_quant_equals_the_simulator():
-    from d2d_deploy.data import render_frames
+    from d2d_drone.data import render_frames
 
     frames = render_frames(64, seed=8, progress=False).image
     result = quantize_model(load_checkpoint(TRAINED), frames[:32], progress=False)

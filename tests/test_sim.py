@@ -11,7 +11,7 @@ import torch.nn.functional as F
 from d2d_deploy import sim
 from d2d_deploy.errors import DataError
 from d2d_deploy.ir import IntGraph, Layer, TensorInfo
-from d2d_deploy.testing import KINDS, fcnn_like_graph, random_graph, test_images
+from random_graphs import KINDS, fcnn_like_graph, random_graph, test_images
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,10 +9,10 @@ import math
 import numpy as np
 import torch
 
-from d2d_deploy.data import D2DDataset, save_dataset
-from d2d_deploy.models import build_model, load_checkpoint, save_checkpoint
-from d2d_deploy.models.frontnet import MIN_DEPTH
-from d2d_deploy.train import (Augment, augment_batch, fcnn_loss, fcnn_loss_terms, frames_to_input,
+from d2d_drone.data import D2DDataset, save_dataset
+from d2d_drone.models import build_model, load_checkpoint, save_checkpoint
+from d2d_drone.models.frontnet import MIN_DEPTH
+from d2d_drone.train import (Augment, augment_batch, fcnn_loss, fcnn_loss_terms, frames_to_input,
                               frontnet_loss, predict, split_train_val, train_model)
 from cli_runner import run_cli
 
@@ -141,7 +141,7 @@ def test_fcnn_loss_closed_form():
 
 
 def fixed_loss(model, ds):
-    from d2d_deploy.data import gt_maps
+    from d2d_drone.data import gt_maps
     maps = gt_maps(ds.proj_u, ds.proj_v, ds.distance, ds.led_status)
     with torch.no_grad():
         return fcnn_loss(model.eval()(frames_to_input(ds.image)), torch.from_numpy(maps)).item()

@@ -13,7 +13,7 @@ from onnx import numpy_helper
 from d2d_deploy import sim, verify
 from d2d_deploy.errors import DataError
 from d2d_deploy.onnx_io import read_onnx, write_onnx
-from d2d_deploy.testing import GraphBuilder, fcnn_like_graph, random_graph
+from random_graphs import GraphBuilder, fcnn_like_graph, random_graph
 from cli_runner import run_cli
 
 
@@ -145,7 +145,7 @@ def test_cli_unknown_backend_and_bad_inputs_exit_2(small_fcnn, monkeypatch, caps
 
 # ---------------------------------------------------------------------------------------------
 def write_dataset(path, images):
-    from d2d_deploy.data import D2DDataset, save_dataset
+    from d2d_drone.data import D2DDataset, save_dataset
 
     n = len(images)
     save_dataset(D2DDataset(image=images, proj_u=np.zeros(n, np.float32), proj_v=np.zeros(n, np.float32),
@@ -163,7 +163,7 @@ def test_center_crop_offsets():
 
 def test_frames_from_a_dataset_are_centre_cropped(tmp_path, monkeypatch, capsys):
     """Frontnet-style 96x160 input from 160x160 frames: rows 32..127."""
-    pytest.importorskip("d2d_deploy.data")
+    pytest.importorskip("d2d_drone.data")
     images = np.random.default_rng(0).integers(0, 256, (4, 160, 160)).astype(np.uint8)
     data = tmp_path / "test.h5"
     write_dataset(data, images)

@@ -24,12 +24,11 @@ import numpy as np
 from d2d_deploy.codegen.project import MANIFEST
 from d2d_deploy.errors import BuildError, D2DError
 from d2d_deploy.ir import IntGraph
+from d2d_deploy.runtime_build import QEMU_RV32
 
 TOOLS = {"host": ("gcc", "make"), "rv32": ("riscv64-unknown-elf-gcc", "riscv64-unknown-elf-size", "qemu-system-riscv32", "make")}
 BUILD_DIRS = {"host": "build-host", "rv32": "build-rv32"}
 PROGRAMS = {"host": "prog", "rv32": "prog.elf"}
-QEMU_ARGS = ["-machine", "virt", "-nographic", "-bios", "none", "-semihosting-config",
-             "enable=on,target=native", "-icount", "shift=0", "-kernel"]
 FRAMES_MAGIC, DUMP_MAGIC = b"D2DFRM01", b"D2DDMP01"
 PERF_FIELDS = ("total", "kernel", "dma")
 RUN_TIMEOUT_S = 1800
@@ -131,7 +130,7 @@ def run(project: Path, backend: str, graph: IntGraph, images: np.ndarray) -> Run
     with tempfile.TemporaryDirectory(prefix=f"d2d_{backend}_") as tmp:
         work = Path(tmp)
         write_frames(work / "frames.bin", images)
-        cmd = [str(program)] if backend == "host" else ["qemu-system-riscv32", *QEMU_ARGS, str(program)]
+        cmd = [str(program)] if backend == "host" else [*QEMU_RV32, str(program)]
         env = dict(os.environ, ASAN_OPTIONS="detect_leaks=1:abort_on_error=0", UBSAN_OPTIONS="print_stacktrace=1")
         try:
             proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, stdin=subprocess.DEVNULL,

@@ -19,7 +19,8 @@ import jinja2
 import numpy as np
 
 import d2d_deploy
-from d2d_deploy import kernels
+from d2d_deploy import kernel_select
+from d2d_deploy.runtime_build import BACKEND_DIRS, RV32_MEMORY_FLAGS
 from d2d_deploy.codegen.layer_sources import LayerSource, c_ident, layer_sources
 from d2d_deploy.codegen.weights import ConstArray, c_literal, layer_constants
 from d2d_deploy.errors import D2DError
@@ -28,8 +29,6 @@ from d2d_deploy.planner.types import NetworkPlan
 
 RUNTIME_DIRS = ("include", "src", "backends")
 RUNTIME_SUFFIXES = (".c", ".h", ".S", ".ld", ".md")
-# runtime/backends/ sub-directories each build uses (host and rv32 share the sequential emulation)
-BACKEND_DIRS = {"host": ("common", "host"), "rv32": ("common", "rv32"), "pmsis": ("pmsis",)}
 MANIFEST_FORMAT = "d2d_deploy.codegen"
 
 
@@ -110,7 +109,7 @@ def c_string(text: str) -> str:
 def _kernel_function(graph: IntGraph, src: LayerSource) -> str:
     layer = src.layer
     in_dtypes = [graph.tensor(name).dtype for name in layer.inputs]
-    return kernels.kernel_function(layer.op, layer.kernel, graph.in_shape(layer)[2], in_dtypes, layer.name)
+    return kernel_select.kernel_function(layer.op, layer.kernel, graph.in_shape(layer)[2], in_dtypes, layer.name)
 
 
 def _plan_comment(src: LayerSource) -> list[str]:
@@ -162,11 +161,10 @@ def _layer_context(graph: IntGraph, src: LayerSource, consts: dict[str, ConstArr
 
 
 def _rv32_link_flags(ld_scripts: list[str]) -> str:
-    """The runtime's linker script if it has one, else picolibc's with QEMU virt's RAM."""
+    """The runtime's linker script if it has one, else picolibc's with the memory map of runtime_build."""
     if ld_scripts:
         return f"-T {ld_scripts[0]}"
-    return ("-Wl,--defsym=__flash=0x80000000 -Wl,--defsym=__flash_size=0x00400000 "
-            "-Wl,--defsym=__ram=0x80400000 -Wl,--defsym=__ram_size=0x07c00000")
+    return " ".join(RV32_MEMORY_FLAGS)
 
 
 def runtime_files() -> dict[str, bytes]:

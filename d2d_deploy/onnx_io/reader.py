@@ -17,7 +17,7 @@ from onnx import numpy_helper
 from d2d_deploy.errors import OnnxFormatError
 from d2d_deploy.ir import IntGraph
 from d2d_deploy.onnx_io.metadata import GRAPH_KEY, VERSION_KEY, MetadataError, graph_from_json
-from d2d_deploy.onnx_io.params import layer_arrays
+from d2d_deploy.onnx_io.initializers import layer_arrays
 from d2d_deploy.onnx_io.validate import graph_problem
 from d2d_deploy.onnx_io.writer import INTEGER_OPS, build_model
 

@@ -27,7 +27,7 @@ from d2d_deploy import __version__
 from d2d_deploy.atomic import write_bytes_atomic
 from d2d_deploy.ir import IntGraph, Layer
 from d2d_deploy.onnx_io.metadata import GRAPH_KEY, VERSION_KEY, graph_to_json, to_jsonable
-from d2d_deploy.onnx_io.params import LUT_NAMES, parameter_tensors
+from d2d_deploy.onnx_io.initializers import LUT_NAMES, parameter_tensors
 from d2d_deploy.onnx_io.validate import graph_problem
 
 OPSET = 17

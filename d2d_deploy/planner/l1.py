@@ -5,14 +5,14 @@ each term the largest over the layer's tiles (per axis the largest extent: tiles
 product) rounded up to a multiple of L1_ALIGN bytes (every L1 buffer is word-aligned, so these
 are the bytes the generated C really places; add: each of its two inputs rounded), buffers = 2
 when double-buffered and the layer has more than one tile (a single tile has nothing to
-prefetch), else 1; scratch from d2d_deploy.kernels (kernel work memory), rounded likewise.
+prefetch), else 1; scratch from d2d_deploy.kernel_select (kernel work memory), rounded likewise.
 `l1_terms` works elementwise on numpy arrays so the search can size thousands of candidates.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from d2d_deploy import kernels
+from d2d_deploy import kernel_select
 from d2d_deploy.ir import IntGraph, Layer
 from d2d_deploy.planner.tiler import CHANNELWISE_OPS, LayerGeometry, axis_options, layer_geometry
 from d2d_deploy.planner.types import L1Usage
@@ -45,8 +45,8 @@ def buffer_count(n_tiles, double_buffer: bool):
 
 
 def scratch(geom: LayerGeometry, tc, n_cores: int) -> int:
-    """Kernel scratch for the largest tile (kernels.py owns the formula)."""
-    return _aligned(kernels.scratch_bytes(geom.op, geom.kernel, int(tile_in_channels(geom, tc)), n_cores))
+    """Kernel scratch for the largest tile (kernel_select.py owns the formula)."""
+    return _aligned(kernel_select.scratch_bytes(geom.op, geom.kernel, int(tile_in_channels(geom, tc)), n_cores))
 
 
 def l1_usage(graph: IntGraph, layer: Layer, tile_shape: tuple[int, int, int], target: dict) -> L1Usage:

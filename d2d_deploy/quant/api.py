@@ -1,9 +1,11 @@
 """`quantize(...)`: model + calibration frames -> IntGraph (the Python API behind the CLI).
 
-Steps: load the model (a d2d_deploy checkpoint, a module, or `package.module:factory` with an
+Steps: load the model (a task checkpoint, a module, or `package.module:factory` with an
 optional state_dict), capture it with torch.fx (BN folded), calibrate activation ranges on
 uint8 frames, derive the integer parameters with the int32 overflow proof, optionally fine-tune
-the fake-quant network (QAT, H2's train_model) and re-derive, then lower to the IntGraph. The
+the fake-quant network (QAT, the task's train_qat hook) and re-derive, then lower to the IntGraph.
+Checkpoint files, dataset files, QAT and the accuracy table are the task's: they come through
+the hooks of d2d_deploy.plugins. The
 float network sees a frame as uint8 * input_scale (1/255 by default). Frames larger than the
 model input are centre-cropped: the quantized Frontnet takes the 96x160 crop of the frame
 (rows 32..127), exactly like Frontnet.crop.
@@ -19,13 +21,14 @@ import numpy as np
 import torch
 from torch import nn
 
+from d2d_deploy import plugins
 from d2d_deploy.errors import CheckpointError, DataError, QuantizationError
 from d2d_deploy.ir import IntGraph
 from d2d_deploy.quant.calibrate import METHODS, calibrate
 from d2d_deploy.quant.capture import capture
 from d2d_deploy.quant.fakequant import QuantNet
 from d2d_deploy.quant.lower import to_intgraph
-from d2d_deploy.quant.params import LayerProof, derive_params
+from d2d_deploy.quant.int_params import LayerProof, derive_params
 
 DEFAULT_CALIB_FRAMES = 256
 DEFAULT_INPUT_SCALE = 1.0 / 255.0
@@ -61,13 +64,11 @@ def load_factory(spec: str):
 
 
 def load_model(checkpoint: str | Path | None = None, model_spec: str | None = None, arch: str | None = None) -> nn.Module:
-    """A d2d_deploy checkpoint, or a factory (`model_spec`) plus an optional state_dict file."""
-    from d2d_deploy.models import load_checkpoint
-
+    """A task checkpoint (the load_checkpoint hook), or a factory (`model_spec`) plus an optional state_dict file."""
     if model_spec is None:
         if checkpoint is None:
             raise CheckpointError("no model: give a checkpoint or --model package.module:factory")
-        return load_checkpoint(checkpoint, expect_arch=arch)
+        return plugins.hook("load_checkpoint", "--checkpoint without --model")(checkpoint, expect_arch=arch)
     try:
         model = load_factory(model_spec)()
     except CheckpointError:
@@ -111,7 +112,7 @@ def fit_frames(images: np.ndarray, input_shape: tuple[int, int, int], source: st
 
 
 def calibration_frames(calib, input_shape, frames: int | None, seed: int) -> tuple[np.ndarray, str]:
-    """calib: 'random', an .h5 path, a D2DDataset, or a uint8 array -> (frames [N,H,W,C], description)."""
+    """calib: 'random', a dataset path (the load_dataset hook), a dataset, or a uint8 array -> (frames [N,H,W,C], description)."""
     if isinstance(calib, str) and calib == "random":
         n = DEFAULT_CALIB_FRAMES if frames is None else frames
         if n <= 0:
@@ -120,8 +121,7 @@ def calibration_frames(calib, input_shape, frames: int | None, seed: int) -> tup
         rng = np.random.default_rng(seed)
         return rng.integers(0, 256, (n, h, w, c), dtype=np.uint8), f"random uint8 frames (seed {seed})"
     if isinstance(calib, (str, Path)):
-        from d2d_deploy.data import load_dataset
-
+        load_dataset = plugins.hook("load_dataset", f"--calib {calib}")
         ds = load_dataset(calib, max_frames=DEFAULT_CALIB_FRAMES if frames is None else frames)
         images, source = ds.image, str(calib)
     elif hasattr(calib, "image"):
@@ -200,8 +200,7 @@ def quantize_model(model: nn.Module | str | Path, calib="random", *, input_shape
     graph = to_intgraph(qnet, proofs, meta)
     accuracy = None
     if eval_data is not None:
-        from d2d_deploy.quant.accuracy import accuracy_table
-
+        accuracy_table = plugins.hook("accuracy_table", "--eval-data")
         graphs = {"int8 PTQ": ptq_graph, "int8 QAT": graph} if qat_epochs > 0 else {"int8 PTQ": graph}
         accuracy = accuracy_table(model, graphs, eval_data, max_frames=eval_frames, progress=progress)
     report = build_report(graph, qnet, stats, proofs, history=history, accuracy=accuracy)
@@ -209,22 +208,7 @@ def quantize_model(model: nn.Module | str | Path, calib="random", *, input_shape
 
 
 def _qat(qnet: QuantNet, data, epochs: int, lr: float, frames: int | None, seed: int, progress: bool):
-    from d2d_deploy.train import train_model
-
-    arch = getattr(qnet, "arch", None)
-    if arch not in ("fcnn", "frontnet"):
-        raise QuantizationError("QAT (--qat-epochs) needs an fcnn or frontnet model: its loss is defined by arch")
-    if data is None:
-        raise DataError("QAT (--qat-epochs) needs training data (--data train.h5)")
-    if isinstance(data, (str, Path)):
-        from d2d_deploy.data import load_dataset
-
-        data = load_dataset(data, split=0, max_frames=frames)
-    elif frames is not None:
-        data = data.subset(np.arange(min(frames, len(data))))
-    _, history = train_model(arch, data, epochs, model=qnet, lr=lr, seed=seed, progress=progress)
-    qnet.eval()
-    return history
+    return plugins.hook("train_qat", "--qat-epochs")(qnet, data, epochs, lr, frames, seed, progress)
 
 
 def quantize(model_or_checkpoint_path, calib="random", **kwargs) -> IntGraph:

@@ -11,7 +11,7 @@ import numpy as np
 
 from d2d_deploy.ir import IntGraph, Layer, TensorInfo
 from d2d_deploy.quant.fakequant import QuantNet
-from d2d_deploy.quant.params import LayerProof
+from d2d_deploy.quant.int_params import LayerProof
 
 DECODE_NAME = "decode"
 

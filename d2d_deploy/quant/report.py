@@ -9,7 +9,7 @@ import numpy as np
 
 from d2d_deploy.ir import IntGraph
 from d2d_deploy.quant.fakequant import QuantNet, weight_scale
-from d2d_deploy.quant.params import INT32_LIMIT, LayerProof
+from d2d_deploy.quant.int_params import INT32_LIMIT, LayerProof
 
 
 def _layer_entry(graph: IntGraph, q, stats: dict, proof: LayerProof | None) -> dict:

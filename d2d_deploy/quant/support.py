@@ -2,7 +2,7 @@
 
 Every check here carries the text of the error the user sees when it fails
 ("layer 'blocks.2.conv' (Conv2d): dilation 2 is not supported; supported: 1"), and
-SUPPORTED_OPS.md is generated from this same table (`python -m d2d_deploy.quant.supported`),
+SUPPORTED_OPS.md is generated from this same table (`python -m d2d_deploy.quant.support_doc`),
 so the documentation and the error messages cannot drift apart.
 """
 from __future__ import annotations

@@ -23,13 +23,14 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from tqdm import tqdm
 
+from d2d_deploy import plugins
 from d2d_deploy.errors import DataError, UnsupportedError, VerificationError
 from d2d_deploy.ir import IntGraph
 from d2d_deploy.sim import simulate
 
 Backend = Callable[[IntGraph, np.ndarray, dict], dict[str, np.ndarray]]
 DECODE_FIELDS = ("u_q8", "v_q8", "d_mm", "led_u8")
-BACKEND_MODULES = ("d2d_deploy.verify_c",)  # modules that register more backends (host, rv32)
+BACKEND_MODULES = ("d2d_deploy.verify.c_backends",)  # modules that register more backends (host, rv32)
 
 
 def run_onnxruntime(graph: IntGraph, images: np.ndarray, options: dict) -> dict[str, np.ndarray]:
@@ -200,9 +201,7 @@ def load_frames(graph: IntGraph, n: int, data: str | None = None, seed: int = 0)
     h, w, c = graph.tensor(graph.input).shape
     if data is None:
         return np.random.default_rng(seed).integers(0, 256, (n, h, w, c), dtype=np.uint8)
-    from d2d_deploy.data import load_dataset
-
-    images = load_dataset(data, max_frames=n).image
+    images = plugins.hook("load_dataset", f"--data {data}")(data, max_frames=n).image
     if images.shape[0] < n:
         raise DataError(f"{data}: has {images.shape[0]} frames, {n} requested")
     if images.ndim == 3:

@@ -26,12 +26,12 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
-from d2d_deploy.data import D2DDataset, gt_maps
-from d2d_deploy.data.drone import led_side_in_view
+from d2d_drone.data import D2DDataset, gt_maps
+from d2d_drone.data.drone import led_side_in_view
 from d2d_deploy.errors import DataError
-from d2d_deploy.metrics import paper_metrics
-from d2d_deploy.models import build_model, decode_maps, project_pose
-from d2d_deploy.models.fcnn import FCNNConfig
+from d2d_drone.metrics import paper_metrics
+from d2d_drone.models import build_model, decode_maps, project_pose
+from d2d_drone.models.fcnn import FCNNConfig
 
 GT_RADIUS_PX = 4.0  # soft-disc radius of the GT position map, pixels at 160 px
 LR_FINAL_FRACTION = 0.05

@@ -17,7 +17,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from d2d_deploy.atomic import atomic_path
-from d2d_deploy.metrics import in_view, pixel_errors, roc_curve
+from d2d_drone.metrics import in_view, pixel_errors, roc_curve
 
 UNITS = {"u": "px", "v": "px", "d": "m"}
 

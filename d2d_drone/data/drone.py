@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from d2d_deploy.data.camera import Camera
+from d2d_drone.data.camera import Camera
 
 ARM_TIP = 0.046 / np.sqrt(2)  # m: motor axes at (+-a, +-a, 0), 92 mm apart on the diagonal
 ARM_WIDTH = 0.005  # m

@@ -5,7 +5,7 @@ import json
 
 import click
 
-from d2d_deploy.models import ARCHS, build_model, count_macs, count_params
+from d2d_drone.models import ARCHS, build_model, count_macs, count_params
 
 
 @click.command()

@@ -11,8 +11,8 @@ import torch
 from torch import nn
 
 from d2d_deploy.errors import CheckpointError
-from d2d_deploy.models.fcnn import FCNN, FCNNConfig, decode_maps
-from d2d_deploy.models.frontnet import Frontnet, FrontnetConfig, project_pose
+from d2d_drone.models.fcnn import FCNN, FCNNConfig, decode_maps
+from d2d_drone.models.frontnet import Frontnet, FrontnetConfig, project_pose
 
 ARCHS = {"fcnn": (FCNN, FCNNConfig), "frontnet": (Frontnet, FrontnetConfig)}
 

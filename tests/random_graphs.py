@@ -3,7 +3,7 @@
 `random_graph(kind, seed)` builds a small graph exercising one feature (KINDS lists them:
 odd sizes such as 37x53, strides, kernels 1/3/5/7, depthwise, pools incl. global, residual
 add, linear head, int8 intermediates, the decode head); `fcnn_like_graph(seed)` is shaped
-like the FCNN (the six layers of d2d_deploy/models/fcnn.py) plus the integer decode.
+like the FCNN (the six layers of d2d_drone/models/fcnn.py) plus the integer decode.
 
 Weights are random int8 in [-127, 127]. Each layer's kappa/lambda/shift map the layer's
 accumulator, as seen on a few random calibration frames, onto its output range (so outputs
@@ -264,7 +264,7 @@ def random_graph(kind: str, seed: int = 0) -> IntGraph:
 
 
 def fcnn_like_graph(seed: int = 0, input_size: int = 160, width: float = 1.0) -> IntGraph:
-    """The FCNN's six layers (d2d_deploy/models/fcnn.py) with random int8 weights, plus decode."""
+    """The FCNN's six layers (d2d_drone/models/fcnn.py) with random int8 weights, plus decode."""
     c1, c2, c3, c4, c5 = (max(1, round(c * width)) for c in (8, 8, 16, 32, 32))
     b = GraphBuilder("fcnn", (input_size, input_size, 1), seed)
     x = b.conv("conv1", b.input, c1)

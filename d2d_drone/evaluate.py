@@ -10,11 +10,11 @@ import math
 from pathlib import Path
 
 from d2d_deploy.atomic import write_json_atomic
-from d2d_deploy.data import load_dataset
+from d2d_drone.data import load_dataset
 from d2d_deploy.errors import DataError
-from d2d_deploy.metrics import paper_metrics
-from d2d_deploy.models import load_checkpoint
-from d2d_deploy.train import camera_of, ground_truth, predict
+from d2d_drone.metrics import paper_metrics
+from d2d_drone.models import load_checkpoint
+from d2d_drone.train import camera_of, ground_truth, predict
 
 
 def evaluate_checkpoint(checkpoint: str | Path, data: str | Path, split: int | None = None,

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import click
 
-from d2d_deploy.evaluate import evaluate_checkpoint, render_table, write_json
-from d2d_deploy.plots import write_plots
+from d2d_drone.evaluate import evaluate_checkpoint, render_table, write_json
+from d2d_drone.plots import write_plots
 
 
 @click.command()

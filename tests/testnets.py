@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from d2d_deploy.models import FCNN, FCNNConfig
+from d2d_drone.models import FCNN, FCNNConfig
 
 
 def _cbr(cin: int, cout: int, k: int, s: int = 1, act: type[nn.Module] | None = nn.ReLU, groups: int = 1) -> list[nn.Module]:

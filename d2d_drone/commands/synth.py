@@ -1,6 +1,6 @@
 """`d2d-deploy synth --n N --seed S --out F.h5`: render a synthetic drone-to-drone dataset.
 
-Frames come from d2d_deploy.data.render_frames; the split field is a seeded shuffle with
+Frames come from d2d_drone.data.render_frames; the split field is a seeded shuffle with
 the given val/test fractions (all train by default). The file is written atomically. The
 summary is built as data (printed with --json) and rendered as text.
 """
@@ -12,8 +12,8 @@ from pathlib import Path
 
 import click
 
-from d2d_deploy.data import SPLIT_NAMES, assign_split, render_frames, save_dataset
-from d2d_deploy.data.drone import led_side_in_view
+from d2d_drone.data import SPLIT_NAMES, assign_split, render_frames, save_dataset
+from d2d_drone.data.drone import led_side_in_view
 
 
 def summarize(ds, path: Path, seconds: float) -> dict:

@@ -13,11 +13,11 @@ import click
 import torch
 
 from d2d_deploy.atomic import atomic_path
-from d2d_deploy.data import load_dataset
+from d2d_drone.data import load_dataset
 from d2d_deploy.errors import DataError
-from d2d_deploy.evaluate import to_jsonable
-from d2d_deploy.models import ARCHS, load_checkpoint, save_checkpoint
-from d2d_deploy.train import Augment, split_train_val, train_model
+from d2d_drone.evaluate import to_jsonable
+from d2d_drone.models import ARCHS, load_checkpoint, save_checkpoint
+from d2d_drone.train import Augment, split_train_val, train_model
 
 
 @click.command()

@@ -40,9 +40,9 @@ def accuracy_table(float_model, graphs: dict[str, IntGraph], data, max_frames: i
     extra: further predictions {name: {"u", "v", "d", "led"}} on the same frames;
     label: how the data is named in the table (default: its path).
     """
-    from d2d_deploy.data import load_dataset
-    from d2d_deploy.train import camera_of, ground_truth, predict
-    from d2d_deploy.metrics import paper_metrics
+    from d2d_drone.data import load_dataset
+    from d2d_drone.train import camera_of, ground_truth, predict
+    from d2d_drone.metrics import paper_metrics
 
     source = label or (str(data) if isinstance(data, (str, Path)) else "the given dataset")
     ds = load_dataset(data, max_frames=max_frames) if isinstance(data, (str, Path)) else data

@@ -1,47 +1,15 @@
-"""The Python face of gap8_runtime: which kernel runs a layer, its scratch memory, how to build.
+"""The kernel-selection rule: which gap8_runtime kernel runs a layer, and its scratch memory.
 
 `kernel_function` is the one rule mapping a layer to its C function (codegen emits that name;
 gap8_runtime/include/d2d_kernels.h documents the same rule). `scratch_bytes` is what the
 planner budgets on top of a layer's tile buffers: 0 for every kernel, because the
 convolutions read the input tile in place (direct convolution over the HWC window rows, no
 im2col copy) and pooling, add, linear and decode need no work memory.
-`runtime_sources`, RV32_CFLAGS / RV32_LINK_FLAGS and QEMU_RV32 are how the kernel tests and
-benchmarks build and run the runtime (the generated projects' Makefiles use the same flags).
+How the runtime is located and built: d2d_deploy/runtime_build.py.
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 from d2d_deploy.errors import UnsupportedError
-
-RUNTIME_DIR = Path(__file__).resolve().parent / "gap8_runtime"
-# backends/ sub-directories each backend compiles (host and rv32 share the sequential emulation)
-BACKEND_DIRS = {"host": ("common", "host"), "rv32": ("common", "rv32"), "pmsis": ("pmsis",)}
-
-# compile flags (also needed, once, on the link command: -march/-mabi/--specs)
-RV32_CFLAGS = ["-march=rv32imac", "-mabi=ilp32", "--specs=picolibc.specs", "-O3", "-std=c99", "-Wall",
-               "-Wextra", "-Werror"]
-# link-only additions: picolibc's semihosting crt0 (argv, stdio, files and exit code through
-# QEMU), code at 0x80000000 and RAM in the rest of QEMU virt's 128 MiB
-RV32_LINK_FLAGS = ["--oslib=semihost", "--crt0=semihost", "-Wl,--defsym=__flash=0x80000000",
-                   "-Wl,--defsym=__flash_size=0x00800000", "-Wl,--defsym=__ram=0x80800000",
-                   "-Wl,--defsym=__ram_size=0x07800000"]
-QEMU_RV32 = ["qemu-system-riscv32", "-machine", "virt", "-nographic", "-bios", "none",
-             "-semihosting-config", "enable=on,target=native", "-icount", "shift=0", "-kernel"]
-
-
-def runtime_sources(backend: str) -> list[Path]:
-    """The C files of the kernels plus one runtime backend ("host", "rv32" or "pmsis")."""
-    files = sorted((RUNTIME_DIR / "src").glob("*.c"))
-    for d in BACKEND_DIRS[backend]:
-        files += sorted((RUNTIME_DIR / "backends" / d).glob("*.c"))
-    return files
-
-
-def runtime_include_dirs() -> list[Path]:
-    """-I directories: the public headers and the kernels' private one."""
-    return [RUNTIME_DIR / "include", RUNTIME_DIR / "src"]
-
 
 TYPE_SUFFIX = {"uint8": "u8", "int8": "s8"}
 

@@ -16,7 +16,7 @@ import h5py
 import numpy as np
 
 from d2d_deploy.atomic import atomic_path
-from d2d_deploy.data.camera import Camera
+from d2d_drone.data.camera import Camera
 from d2d_deploy.errors import DataError
 
 IMAGE_SIZE = 160

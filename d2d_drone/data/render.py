@@ -15,14 +15,14 @@ from __future__ import annotations
 import numpy as np
 from tqdm import tqdm
 
-from d2d_deploy.data import drone
-from d2d_deploy.data.background import render_backgrounds
-from d2d_deploy.data.blas_threads import single_thread_blas
-from d2d_deploy.data.camera import Camera
-from d2d_deploy.data.raster import (WindowCanvas, capsule_coverage, conic_coverage, ellipse_conic, gaussian_blob,
+from d2d_drone.data import drone
+from d2d_drone.data.background import render_backgrounds
+from d2d_drone.data.blas_threads import single_thread_blas
+from d2d_drone.data.camera import Camera
+from d2d_drone.data.raster import (WindowCanvas, capsule_coverage, conic_coverage, ellipse_conic, gaussian_blob,
                                     union)
-from d2d_deploy.data.schema import D2DDataset
-from d2d_deploy.data.sensor import apply_camera
+from d2d_drone.data.schema import D2DDataset
+from d2d_drone.data.sensor import apply_camera
 
 GENERATOR = "d2d_deploy.synth"
 GENERATOR_VERSION = "1.2"
