@@ -48,6 +48,9 @@ from typing import Any
 import numpy as np
 
 OPS = ("conv", "dwconv", "linear", "avgpool", "maxpool", "add", "decode")
+WINDOW_OPS = ("conv", "dwconv", "avgpool", "maxpool")  # a kh x kw window with stride and padding
+KAPPA_LAMBDA_OPS = ("conv", "dwconv", "linear", "avgpool")  # per-channel int32 kappa and lambda
+KAPPA_LAMBDA_BYTES_PER_CHANNEL = 8  # int32 kappa + int32 lambda
 DTYPE_RANGE = {"uint8": (0, 255), "int8": (-128, 127)}
 
 
@@ -140,14 +143,15 @@ def conv_out_size(n: int, k: int, s: int, p0: int, p1: int) -> int:
     return (n + p0 + p1 - k) // s + 1
 
 
+def weights_per_channel(op: str, kernel: tuple[int, int], in_shape: tuple[int, int, int]) -> int:
+    """int8 weights (so bytes) of one output channel, which are also the MACs of one output element:
+    conv kh*kw*C_in, dwconv kh*kw, linear H*W*C_in (in_shape HWC); 0 for the other ops."""
+    kh, kw = kernel
+    h, w, c = in_shape
+    return {"conv": kh * kw * c, "dwconv": kh * kw, "linear": h * w * c}.get(op, 0)
+
+
 def layer_macs(graph: IntGraph, layer: Layer) -> int:
     """Multiply-accumulates of one layer (pool/add: 0; decode: 0)."""
-    out = graph.out_shape(layer)
-    kh, kw = layer.kernel
-    if layer.op == "conv":
-        return int(np.prod(out)) * kh * kw * graph.in_shape(layer)[2]
-    if layer.op == "dwconv":
-        return int(np.prod(out)) * kh * kw
-    if layer.op == "linear":
-        return int(np.prod(graph.in_shape(layer))) * out[-1]
-    return 0
+    per_output = weights_per_channel(layer.op, layer.kernel, tuple(graph.in_shape(layer)))
+    return int(np.prod(graph.out_shape(layer))) * per_output if per_output else 0

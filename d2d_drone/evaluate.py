@@ -58,13 +58,14 @@ def render_table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def to_jsonable(obj):
+def nan_to_null(obj):
+    """obj with every non-finite float (NaN, inf) replaced by None, for strict JSON."""
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, dict):
-        return {k: to_jsonable(v) for k, v in obj.items()}
+        return {k: nan_to_null(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
+        return [nan_to_null(v) for v in obj]
     return obj
 
 
@@ -72,4 +73,4 @@ def write_json(obj, path: str | Path) -> None:
     """Write obj as JSON (NaN/inf as null) atomically, creating the directory."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(path, to_jsonable(obj), allow_nan=False)
+    write_json_atomic(path, nan_to_null(obj), allow_nan=False)

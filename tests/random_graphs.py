@@ -8,7 +8,8 @@ like the FCNN (the six layers of d2d_drone/models/fcnn.py) plus the integer deco
 Weights are random int8 in [-127, 127]. Each layer's kappa/lambda/shift map the layer's
 accumulator, as seen on a few random calibration frames, onto its output range (so outputs
 are spread, partly clamped, never constant), with the largest shift for which the int32
-bound |kappa| * max|acc| + |lambda| < 2^31 still holds (max|acc| = 255 * sum|w| for uint8
+bound |kappa| * max|acc| + |lambda| < 2^31 still holds (kappa, lambda and the bound by the
+quantizer's own d2d_deploy/quant/requant.py, round half up) (max|acc| = 255 * sum|w| for uint8
 inputs, 128 * sum|w| for int8): graphs sit close to the bound, as the quantizer's do.
 A few channels get a negative kappa (legal in the IR). Deterministic for a given seed.
 
@@ -21,6 +22,7 @@ import numpy as np
 
 from d2d_deploy import sim
 from d2d_deploy.ir import DTYPE_RANGE, IntGraph, Layer, TensorInfo, conv_out_size
+from d2d_deploy.quant.requant import INT32_LIMIT, MAX_SHIFT, accumulator_bound, fixed_point, requant_params, rounding_term
 
 KINDS = (
     "conv3x3_s1", "conv3x3_s2", "conv5x5", "conv7x7", "pointwise", "dwconv", "maxpool",
@@ -29,7 +31,6 @@ KINDS = (
 INPUT_HW = (37, 53)  # odd on purpose: stride-2 edges, tiles that do not divide
 CALIB_FRAMES = 4
 NEGATIVE_KAPPA_FRACTION = 0.15
-MAX_SHIFT = 30
 
 
 def find_shift(mult: np.ndarray, offset: np.ndarray, max_abs_acc: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -39,11 +40,9 @@ def find_shift(mult: np.ndarray, offset: np.ndarray, max_abs_acc: np.ndarray) ->
     bound |kappa| * max_abs_acc + |lambda| < 2^31 on every channel.
     """
     for shift in range(MAX_SHIFT, -1, -1):
-        kappa = np.round(mult * 2.0**shift).astype(np.int64)
+        kappa, lambda_ = requant_params(mult, offset, shift)
         kappa[kappa == 0] = np.where(mult[kappa == 0] < 0, -1, 1)
-        rounding = (1 << (shift - 1)) if shift > 0 else 0
-        lambda_ = np.round(offset * 2.0**shift).astype(np.int64) + rounding
-        if np.all(np.abs(kappa) * max_abs_acc + np.abs(lambda_) < sim.INT32_LIMIT):
+        if np.all(accumulator_bound(kappa, max_abs_acc, lambda_) < INT32_LIMIT):
             return kappa.astype(np.int32), lambda_.astype(np.int32), shift
     raise ValueError("no shift meets the int32 bound")
 
@@ -162,9 +161,9 @@ class GraphBuilder:
         offset = 0.1 * (hi - lo) * self.rng.uniform(-1, 1)
         # one shift for both terms: the largest whose kappa, kappa2 and lambda keep the int32 bound
         for shift in range(MAX_SHIFT, -1, -1):
-            k0, k1 = round(m0 * 2.0**shift), round(m1 * 2.0**shift)
-            lam = round(offset * 2.0**shift) + ((1 << (shift - 1)) if shift > 0 else 0)
-            if abs(k0) * bound0 + abs(k1) * bound1 + abs(lam) < sim.INT32_LIMIT:
+            k0, k1 = (int(fixed_point(m, shift)) for m in (m0, m1))
+            lam = int(fixed_point(offset, shift)) + rounding_term(shift)
+            if accumulator_bound(k0, bound0, lam, k1, bound1) < INT32_LIMIT:
                 break
         layer = Layer(name, "add", [src0, src1], name, kappa=np.array([k0], np.int32), kappa2=np.array([k1], np.int32),
                       lambda_=np.array([lam], np.int32), shift=shift, out_lo=lo, out_hi=hi)

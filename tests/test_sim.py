@@ -10,7 +10,7 @@ import torch.nn.functional as F
 
 from d2d_deploy import sim
 from d2d_deploy.errors import DataError
-from d2d_deploy.ir import IntGraph, Layer, TensorInfo
+from d2d_deploy.ir import DTYPE_RANGE, IntGraph, Layer, TensorInfo
 from random_graphs import KINDS, fcnn_like_graph, random_graph, test_images
 
 
@@ -89,7 +89,7 @@ def tiny_graph(layer_specs, input_shape, seed=0):
         ho, wo = (h + pad[0] + pad[2] - kernel[0]) // stride[0] + 1, (w + pad[1] + pad[3] - kernel[1]) // stride[1] + 1
         cout = spec.get("cout", c)
         dtype = spec.get("dtype", "uint8")
-        lo, hi = (0, 255) if dtype == "uint8" else (-128, 127)
+        lo, hi = DTYPE_RANGE[dtype]
         attrs = {"kernel": kernel, "stride": stride, "pad": pad}
         shift = 9
         kappa = rng.integers(-40, 120, cout).astype(np.int32)
@@ -106,7 +106,7 @@ def tiny_graph(layer_specs, input_shape, seed=0):
         elif op == "maxpool":
             layer.kappa = layer.lambda_ = None
             dtype = tensors[src].dtype
-            layer.out_lo, layer.out_hi = (0, 255) if dtype == "uint8" else (-128, 127)
+            layer.out_lo, layer.out_hi = DTYPE_RANGE[dtype]
         tensors[name] = TensorInfo(name, (ho, wo, cout), dtype, 0.01)
         layers.append(layer)
         src = name

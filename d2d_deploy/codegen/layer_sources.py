@@ -17,19 +17,13 @@ import re
 from dataclasses import dataclass
 
 from d2d_deploy.errors import D2DError
-from d2d_deploy.ir import IntGraph, Layer
+from d2d_deploy.ir import KAPPA_LAMBDA_BYTES_PER_CHANNEL, KAPPA_LAMBDA_OPS, WINDOW_OPS, IntGraph, Layer, weights_per_channel
+from d2d_deploy.planner.l1 import align_l1
 from d2d_deploy.planner.types import LayerPlan, NetworkPlan, Tile
 
-L1_ALIGN = 4  # bytes; int32 kappa/lambda and word loads of the kernels need it
-KAPPA_LAMBDA_OPS = ("conv", "dwconv", "linear", "avgpool")
 PARAM_OPS = KAPPA_LAMBDA_OPS + ("decode",)  # ops that DMA constants per tile (decode: its LUT)
-WINDOW_OPS = ("conv", "dwconv", "avgpool", "maxpool")
 MAX_U16 = 65535  # GAP8 cluster DMA: bytes of one copy, 2D stride; also the tile table's uint16 fields
 MAX_U8 = 255
-
-
-def align(n: int, a: int = L1_ALIGN) -> int:
-    return (n + a - 1) // a * a
 
 
 def c_ident(name: str) -> str:
@@ -123,16 +117,10 @@ class LayerSource:
     weight_row: int  # bytes of one output channel's weights
 
 
-def params_bytes(layer: Layer, n_ch: int) -> tuple[int, int]:
+def params_bytes(layer: Layer, in_shape, n_ch: int) -> tuple[int, int]:
     """(weight bytes, kappa/lambda bytes) of a tile with n_ch output channels."""
-    kl = 8 * n_ch if layer.op in KAPPA_LAMBDA_OPS else 0
-    return weight_row_bytes(layer) * n_ch, kl
-
-
-def weight_row_bytes(layer: Layer) -> int:
-    if layer.weight is None or layer.op == "decode":
-        return 0
-    return int(layer.weight.size // layer.weight.shape[0])
+    kl = KAPPA_LAMBDA_BYTES_PER_CHANNEL * n_ch if layer.op in KAPPA_LAMBDA_OPS else 0
+    return weights_per_channel(layer.op, layer.kernel, tuple(in_shape)) * n_ch, kl
 
 
 def _plan_error(layer: Layer, what: str) -> D2DError:
@@ -209,7 +197,7 @@ def _tile_row(layer, lp, t: Tile, i, in_shape, out_info, slots) -> TileRow:
     else:
         out_dims = (t.out_h[1] - t.out_h[0], t.out_w[1] - t.out_w[0], t.out_c[1] - t.out_c[0])
         xout = dma_safe(layer, box_xfer(out_info.shape, 1, t.out_h, t.out_w, t.out_c))
-        w_bytes, kl_bytes = params_bytes(layer, out_dims[2])
+        w_bytes, kl_bytes = params_bytes(layer, in_shape, out_dims[2])
     need = {"input": (xin.nbytes * (2 if layer.op == "add" else 1), lp.l1.in_bytes),
             "output": (xout.nbytes, lp.l1.out_bytes), "weights": (w_bytes, lp.l1.weight_bytes),
             "kappa/lambda": (kl_bytes, lp.l1.kappa_lambda_bytes)}
@@ -248,15 +236,15 @@ def l1_layout(layer: Layer, lp: LayerPlan) -> L1Layout:
     for _ in range(u.buffers):
         for lst, size in ((kl, u.kappa_lambda_bytes), (w, u.weight_bytes), (x0, x_each)):
             lst.append(off)
-            off += align(size)
+            off += align_l1(size)
         if layer.op == "add":
             x1.append(off)
-            off += align(x_each)
+            off += align_l1(x_each)
         else:
             x1.append(x0[-1])
         y.append(off)
-        off += align(u.out_bytes)
-    off += align(u.scratch_bytes)  # the kernels' work memory (none for gap8_runtime today)
+        off += align_l1(u.out_bytes)
+    off += align_l1(u.scratch_bytes)  # the kernels' work memory (none for gap8_runtime today)
     return L1Layout(tuple(kl), tuple(w), tuple(x0), tuple(x1), tuple(y), off)
 
 
@@ -265,5 +253,5 @@ def layer_sources(graph: IntGraph, plan: NetworkPlan) -> list[LayerSource]:
     out = []
     for i, (layer, lp, cid) in enumerate(zip(graph.layers, plan.layers, layer_ids(graph))):
         out.append(LayerSource(i, cid, layer, lp, tile_rows(graph, layer, lp), l1_layout(layer, lp),
-                               weight_row_bytes(layer)))
+                               weights_per_channel(layer.op, layer.kernel, tuple(graph.in_shape(layer)))))
     return out

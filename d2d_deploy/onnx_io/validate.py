@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from d2d_deploy.ir import DTYPE_RANGE, OPS, IntGraph, Layer, conv_out_size
+from d2d_deploy.ir import DTYPE_RANGE, OPS, WINDOW_OPS, IntGraph, Layer, conv_out_size
 
 INT32_RANGE = (-(2**31), 2**31 - 1)
 ARRAY_FIELDS = ("weight", "kappa", "kappa2", "lambda_", "lut")
@@ -23,7 +23,6 @@ USED_ARRAYS = {
     "add": {"kappa", "kappa2", "lambda_"},
     "decode": {"lut"},
 }
-WINDOW_OPS = ("conv", "dwconv", "avgpool", "maxpool")
 
 
 def _int_array_problem(where: str, array, shape: tuple[int, ...], lo: int, hi: int) -> str | None:

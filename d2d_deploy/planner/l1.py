@@ -23,18 +23,19 @@ def tile_in_channels(geom: LayerGeometry, tc):
     return tc if geom.op in CHANNELWISE_OPS else geom.in_shape[2]
 
 
-L1_ALIGN = 4  # bytes
+L1_ALIGN = 4  # bytes; int32 kappa/lambda and word loads of the kernels need it
 
 
-def _aligned(n):
+def align_l1(n):
+    """n (an int or a numpy array) rounded up to a multiple of L1_ALIGN."""
     return -(-n // L1_ALIGN) * L1_ALIGN
 
 
 def l1_terms(geom: LayerGeometry, in_h, in_w, th, tw, tc) -> dict:
     """Per-buffer bytes (aligned) for tiles of output th x tw x tc reading in_h x in_w input pixels."""
-    in_bytes = _aligned(in_h * in_w * tile_in_channels(geom, tc)) * geom.n_inputs
-    out_bytes = _aligned(th * tw * tc * geom.out_elem_bytes)
-    weight_bytes = _aligned(tc * geom.weight_bytes_per_channel + geom.lut_bytes)
+    in_bytes = align_l1(in_h * in_w * tile_in_channels(geom, tc)) * geom.n_inputs
+    out_bytes = align_l1(th * tw * tc * geom.out_elem_bytes)
+    weight_bytes = align_l1(tc * geom.weight_bytes_per_channel + geom.lut_bytes)
     kappa_lambda_bytes = tc * geom.kappa_lambda_bytes_per_channel
     return {"in_bytes": in_bytes, "out_bytes": out_bytes, "weight_bytes": weight_bytes,
             "kappa_lambda_bytes": kappa_lambda_bytes}
@@ -46,7 +47,7 @@ def buffer_count(n_tiles, double_buffer: bool):
 
 def scratch(geom: LayerGeometry, tc, n_cores: int) -> int:
     """Kernel scratch for the largest tile (kernel_select.py owns the formula)."""
-    return _aligned(kernel_select.scratch_bytes(geom.op, geom.kernel, int(tile_in_channels(geom, tc)), n_cores))
+    return align_l1(kernel_select.scratch_bytes(geom.op, geom.kernel, int(tile_in_channels(geom, tc)), n_cores))
 
 
 def l1_usage(graph: IntGraph, layer: Layer, tile_shape: tuple[int, int, int], target: dict) -> L1Usage:

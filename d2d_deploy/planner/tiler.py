@@ -22,14 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from d2d_deploy.errors import UnsupportedError
-from d2d_deploy.ir import OPS, IntGraph, Layer, conv_out_size
+from d2d_deploy.ir import (KAPPA_LAMBDA_BYTES_PER_CHANNEL, KAPPA_LAMBDA_OPS, OPS, WINDOW_OPS, IntGraph, Layer,
+                           conv_out_size, weights_per_channel)
 from d2d_deploy.planner.types import Range, Tile
 
-WINDOW_OPS = ("conv", "dwconv", "avgpool", "maxpool")
 CHANNELWISE_OPS = ("dwconv", "avgpool", "maxpool", "add")  # input channels = the tile's channels
 WHOLE_INPUT_OPS = ("linear", "decode")
-KAPPA_LAMBDA_OPS = ("conv", "dwconv", "linear", "avgpool")
-KAPPA_LAMBDA_BYTES_PER_CHANNEL = 8  # int32 kappa + int32 lambda
 # Kernel policy: tile-size multiples tried per axis and preferred on equal estimated cost
 # (H_out rows over 8 cores, even W_out, 4-channel register blocks).
 AXIS_MULTIPLE = (8, 2, 4)
@@ -53,9 +51,7 @@ class LayerGeometry:
 
     @property
     def weight_bytes_per_channel(self) -> int:
-        kh, kw = self.kernel
-        h, w, c = self.in_shape
-        return {"conv": kh * kw * c, "dwconv": kh * kw, "linear": h * w * c}.get(self.op, 0)
+        return weights_per_channel(self.op, self.kernel, self.in_shape)
 
     @property
     def kappa_lambda_bytes_per_channel(self) -> int:
@@ -63,9 +59,7 @@ class LayerGeometry:
 
     @property
     def macs_per_output(self) -> int:
-        kh, kw = self.kernel
-        return {"conv": kh * kw * self.in_shape[2], "dwconv": kh * kw,
-                "linear": int(np.prod(self.in_shape))}.get(self.op, 0)
+        return weights_per_channel(self.op, self.kernel, self.in_shape)
 
 
 def layer_geometry(graph: IntGraph, layer: Layer) -> LayerGeometry:

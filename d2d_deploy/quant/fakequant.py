@@ -3,8 +3,8 @@
 Float mode is the BN-folded float network (used for calibration). Fake-quant mode does the
 integer arithmetic of the contract in floating point: int8 weights round(W / s_w), the
 accumulator, t = kappa * acc + lambda and floor(t / 2^shift) clamped to the output dtype,
-with kappa and lambda computed here from the scales (`int_params`, the one place they are
-derived). In float64 every value is an integer below 2^53, so fake-quant is the integer
+with kappa and lambda computed here from the scales (`int_params`, by the formula of
+quant/requant.py). In float64 every value is an integer below 2^53, so fake-quant is the integer
 network exactly; in float32 (QAT) the roundings are straight-through estimators, so the
 weights and biases can be fine-tuned through them.
 """
@@ -15,9 +15,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from d2d_deploy.ir import DTYPE_RANGE
 from d2d_deploy.quant.capture import FloatGraph, FLayer
-
-DTYPE_LOHI = {True: (0, 255), False: (-128, 127)}  # unsigned -> uint8, else int8
+from d2d_deploy.quant.requant import fixed_point, rounding_term
 
 
 def floor_ste(x: torch.Tensor) -> torch.Tensor:
@@ -45,7 +45,7 @@ class QLayer(nn.Module):
         else:
             self.weight = self.bias = None
         self.unsigned = unsigned_out
-        self.lo, self.hi = DTYPE_LOHI[unsigned_out]
+        self.lo, self.hi = DTYPE_RANGE["uint8" if unsigned_out else "int8"]
         self.s_in: list[float] = []  # scales of the inputs (set by calibration)
         self.s_out: float | None = None
         self.shift: int | None = None  # set by params.derive_params
@@ -55,10 +55,9 @@ class QLayer(nn.Module):
         """w_q, kappa, kappa2, lambda_ as float tensors holding integers, for this shift.
 
         M = s_in * s_w / s_out (conv/linear), s_in / (K * s_out) (avgpool), s_i / s_out (add);
-        kappa = round_half_up(M * 2^shift); lambda_ = round_half_up(b / s_out * 2^shift) + 2^(shift-1).
+        kappa and lambda_ (offset b / s_out) by requant.fixed_point and rounding_term.
         """
-        two_s = float(2 ** shift)
-        half = float(2 ** (shift - 1)) if shift > 0 else 0.0
+        half = rounding_term(shift)
         out: dict[str, torch.Tensor] = {}
         if self.op in ("conv", "dwconv", "linear"):
             w = self.weight.to(dtype)
@@ -66,18 +65,19 @@ class QLayer(nn.Module):
             view = (-1,) + (1,) * (w.dim() - 1)
             out["w_q"] = torch.clamp(floor_ste(w / s_w.view(view) + 0.5), -127, 127)
             alive = w.detach().abs().flatten(1).amax(dim=1) > 0  # an all-zero channel needs no multiplier
-            out["kappa"] = torch.floor(self.s_in[0] * s_w / self.s_out * two_s + 0.5) * alive
-            out["lambda_"] = floor_ste(self.bias.to(dtype) / self.s_out * two_s + 0.5) + half
+            out["kappa"] = fixed_point(self.s_in[0] * s_w / self.s_out, shift, torch.floor) * alive
+            out["lambda_"] = fixed_point(self.bias.to(dtype) / self.s_out, shift, floor_ste) + half
         elif self.op == "avgpool":
             kh, kw = self.attrs["kernel"]
             m = torch.tensor(self.s_in[0] / (kh * kw * self.s_out), dtype=dtype)
             channels = self.out_channels
-            out["kappa"] = torch.floor(m * two_s + 0.5).repeat(channels)
-            out["lambda_"] = torch.full((channels,), half, dtype=dtype)
+            out["kappa"] = fixed_point(m, shift, torch.floor).repeat(channels)
+            out["lambda_"] = torch.full((channels,), float(half), dtype=dtype)
         elif self.op == "add":
-            out["kappa"] = torch.floor(torch.tensor([self.s_in[0] / self.s_out * two_s + 0.5], dtype=dtype))
-            out["kappa2"] = torch.floor(torch.tensor([self.s_in[1] / self.s_out * two_s + 0.5], dtype=dtype))
-            out["lambda_"] = torch.tensor([half], dtype=dtype)
+            floor = lambda v: torch.floor(torch.tensor([v], dtype=dtype))  # noqa: E731 (python float -> tensor)
+            out["kappa"] = fixed_point(self.s_in[0] / self.s_out, shift, floor)
+            out["kappa2"] = fixed_point(self.s_in[1] / self.s_out, shift, floor)
+            out["lambda_"] = torch.tensor([float(half)], dtype=dtype)
         return out
 
     out_channels: int = 0  # set by QuantNet from the tensor shapes

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from d2d_deploy.ir import IntGraph, Layer, TensorInfo
+from d2d_deploy.ir import DTYPE_RANGE, IntGraph, Layer, TensorInfo
 from d2d_deploy.quant.fakequant import QuantNet
 from d2d_deploy.quant.int_params import LayerProof
 
@@ -49,7 +49,7 @@ def to_intgraph(qnet: QuantNet, proofs: dict[str, LayerProof], meta: dict) -> In
         if q.op == "avgpool" and q.attrs["kernel"] == tuple(qnet.tensor_shapes[q.inputs[0]][1:]):
             attrs["stride"] = (1, 1)  # global average pool: one window, stride irrelevant
         layer = Layer(q.name, q.op, list(q.inputs), q.output, attrs=attrs)
-        lo, hi = (0, 255) if dtype == "uint8" else (-128, 127)
+        lo, hi = DTYPE_RANGE[dtype]
         layer.out_lo, layer.out_hi = lo, hi
         proof = proofs.get(q.name)
         if proof is not None:

@@ -15,7 +15,7 @@ import torch
 from d2d_deploy.atomic import atomic_path
 from d2d_drone.data import load_dataset
 from d2d_deploy.errors import DataError
-from d2d_drone.evaluate import to_jsonable
+from d2d_drone.evaluate import nan_to_null
 from d2d_drone.models import ARCHS, load_checkpoint, save_checkpoint
 from d2d_drone.train import Augment, split_train_val, train_model
 
@@ -65,7 +65,7 @@ def train(arch, data_path, epochs, out_path, batch, lr, seed, max_frames, val_fr
             "max_frames": max_frames, "val_frac": val_frac, "init": str(init_path) if init_path else None,
             "augment": augment.to_dict(), "n_train": len(train_ds), "n_val": len(val_ds) if val_ds else 0,
             "final_loss": history[-1]["loss"], "seconds": seconds, "threads": torch.get_num_threads(),
-            "torch": torch.__version__, "history": to_jsonable(history)}
+            "torch": torch.__version__, "history": nan_to_null(history)}
     out_path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out_path) as tmp:
         save_checkpoint(model, tmp, extra={"train": info})
