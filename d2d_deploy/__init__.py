@@ -1,7 +1,8 @@
 """d2d_deploy: PyTorch CNN -> int8 C for the GreenWaves GAP8, verified bit-exactly.
 
-Stages (each reads only the artifact of the one before): train -> quantize -> plan ->
-codegen -> verify -> report. See README.md and ../shared/DESIGN.md.
+Stages (each reads only the artifact of the one before): quantize -> plan -> codegen ->
+verify -> report, run in order by d2d_deploy/driver.py. The task that trains the networks is
+d2d_drone, plugged in through d2d_deploy/plugins.py. See README.md and docs/DESIGN.md.
 """
 __version__ = "0.1.0"
 

@@ -2,7 +2,7 @@
 
 The quantizer produces an IntGraph; the ONNX writer encodes it, the ONNX reader rebuilds
 it (bit-identical), the numpy simulator executes it, the planner tiles it and codegen emits
-C for it. The integer semantics are stated once, here (see also ../shared/DESIGN.md):
+C for it. The integer semantics are stated once, here (see also docs/DESIGN.md):
 
 Tensors (activations) are batch-1, layout HWC (channels innermost), dtype uint8 or int8,
 zero point 0; real value = q * scale. Linear outputs are 1x1xC tensors.
@@ -11,7 +11,8 @@ Requantization of an int32 accumulator `acc` for output channel c (conv, linear,
     t = kappa[c] * acc + lambda_[c]          (exact; the quantizer proved |t| < 2^31)
     y = clamp(t >> shift, out_lo, out_hi)    (arithmetic shift = floor division by 2^shift)
 lambda_ already contains the bias, folded BatchNorm and the rounding term 1 << (shift-1).
-ReLU is out_lo = 0; ReLU6 lowers out_hi. (out_lo, out_hi) lie within the output dtype.
+ReLU is out_lo = 0. (out_lo, out_hi) lie within the output dtype; the quantizer's ReLU6
+caps the calibrated range at 6 instead (6.0 is code 255), so its out_hi stays 255.
 
 Ops (Layer.op) and their accumulators:
   conv      acc[oh,ow,co] = sum_{i,j,ci} x[oh*sh+i-pt, ow*sw+j-pl, ci] * w[co,i,j,ci]

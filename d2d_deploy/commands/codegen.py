@@ -1,7 +1,7 @@
 """`d2d-deploy codegen model.q.onnx --target gap8 --out build/gap8 [--plan plan.json] [overrides]`.
 
 Reads the integer ONNX, plans it for the target (or loads the given plan.json, made by
-`d2d-deploy report --plan`), and writes the self-contained C project atomically: network.h/.c,
+`d2d-deploy report --plan`) and generates the project (driver.back_end), and writes the self-contained C project atomically: network.h/.c,
 one source per layer, weights, main.c + Makefile (GAP SDK), Makefile.host / Makefile.rv32 and
 the runtime. Identical inputs give byte-identical files.
 """
@@ -25,20 +25,20 @@ PLANNING_OPTIONS = ("l1", "l2", "cores", "op_point")
 @target_options
 def codegen(model: str, out_dir: Path, plan_path: str | None, **target_kwargs) -> None:
     """Generate the C project (GAP8 + host + RV32 builds) for an integer model."""
-    from d2d_deploy.codegen.emit import generate
     from d2d_deploy.codegen.project import write_project
+    from d2d_deploy.driver import back_end
     from d2d_deploy.onnx_io import read_onnx
-    from d2d_deploy.planner.plan import load_plan, plan_network
+    from d2d_deploy.planner.plan import load_plan
 
     if plan_path and (any(target_kwargs[k] is not None for k in PLANNING_OPTIONS) or target_kwargs["no_double_buffer"]):
         raise click.UsageError("--l1/--l2/--cores/--op-point/--no-double-buffer apply when planning; "
                                "with --plan the plan's own target is used")
     graph = read_onnx(model)
     if plan_path:
-        plan = load_plan(plan_path)
+        art = back_end(graph, plan=load_plan(plan_path), model_name=model)
     else:
-        plan = plan_network(graph, target_from_options(target_kwargs))
-    files = generate(graph, plan, model_name=model)
+        art = back_end(graph, target_from_options(target_kwargs), model_name=model)
+    plan, files = art.plan, art.files
     write_project(out_dir, files)
     n_layers = len(graph.layers)
     n_tiles = sum(len(lp.tiles) for lp in plan.layers)

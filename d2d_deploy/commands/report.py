@@ -26,12 +26,13 @@ _FILE = click.Path(dir_okay=False, writable=True)
 def report(model: str, json_path, csv_path, md_path, plan_path, plots_dir, **target_kwargs) -> None:
     """Tile every layer for L1, place L2, estimate cycles/frame and fps (ESTIMATE)."""
     from d2d_deploy.onnx_io import read_onnx  # onnx is imported only when a model is read
-    from d2d_deploy.planner.plan import plan_network, save_plan
+    from d2d_deploy.driver import back_end
+    from d2d_deploy.planner.plan import save_plan
     from d2d_deploy.planner.report import build_report, render_csv, render_markdown, render_text, write_plots
 
     target = target_from_options(target_kwargs)
     graph = read_onnx(model)
-    plan = plan_network(graph, target)
+    plan = back_end(graph, target, codegen=False).plan
     data = build_report(graph, plan, source=model)
     click.echo(render_text(data), nl=False)
     if json_path:

@@ -1,6 +1,6 @@
 """IntGraph -> integer ONNX (opset 17, IR version 8) that onnxruntime executes bit-exactly.
 
-Encoding (see ../shared/DESIGN.md, "Integer ONNX encoding"): tensors are NCHW, activations
+Encoding (see docs/DESIGN.md, "Integer ONNX encoding"): tensors are NCHW, activations
 uint8/int8, every product and sum in int32 (ConvInteger/MatMulInteger) or int64 (Mul/Add).
   conv/dwconv/avgpool: ConvInteger (avgpool: all-ones depthwise weight) -> requant
   linear:  Transpose to NHWC -> Reshape [1, K] -> MatMulInteger(W^T) -> requant -> Reshape [1, C, 1, 1]

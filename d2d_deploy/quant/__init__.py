@@ -1,4 +1,4 @@
-"""The quantizer: torch model -> integer graph (IntGraph) per the integer contract (DESIGN.md).
+"""The quantizer: torch model -> integer graph (IntGraph) per the integer contract (d2d_deploy/ir.py, docs/DESIGN.md).
 
 capture (torch.fx, support checks, BN folding) -> calibrate (activation ranges) -> params
 (kappa/lambda/shift with the int32 overflow proof) -> optional QAT on the fake-quant network

@@ -22,13 +22,12 @@ import torch
 from torch import nn
 
 from d2d_deploy import plugins
+from d2d_deploy.driver import Artifacts, front_end
 from d2d_deploy.errors import CheckpointError, DataError, QuantizationError
 from d2d_deploy.ir import IntGraph
-from d2d_deploy.quant.calibrate import METHODS, calibrate
-from d2d_deploy.quant.capture import capture
+from d2d_deploy.quant.calibrate import METHODS
 from d2d_deploy.quant.fakequant import QuantNet
-from d2d_deploy.quant.lower import to_intgraph
-from d2d_deploy.quant.int_params import LayerProof, derive_params
+from d2d_deploy.quant.int_params import LayerProof
 
 DEFAULT_CALIB_FRAMES = 256
 DEFAULT_INPUT_SCALE = 1.0 / 255.0
@@ -43,6 +42,7 @@ class QuantResult:
     proofs: dict[str, LayerProof]
     report: dict  # quant.json content
     ptq_proofs: dict[str, LayerProof] | None = None  # before QAT, when QAT ran
+    artifacts: Artifacts | None = None  # every pass's output (d2d_deploy/driver.py)
 
 
 # -- the model ------------------------------------------------------------------------------
@@ -183,28 +183,25 @@ def quantize_model(model: nn.Module | str | Path, calib="random", *, input_shape
     model = model.eval()
     shape = _input_shape(model, input_shape)
     name = name or getattr(model, "arch", None) or type(model).__name__
-    graph_f = capture(model, shape, name)
-    qnet = QuantNet(graph_f, model)
-    frames, source = calibration_frames(calib, shape, calib_frames, seed)
-    stats = calibrate(qnet, frames, input_scale, method, progress=progress)
-    proofs = derive_params(qnet)
-    qnet.mode = "fake"
-    ptq_proofs = None
-    history = None
-    if qat_epochs > 0:
-        ptq_proofs = proofs
-        ptq_graph = to_intgraph(qnet, proofs, {})
-        history = _qat(qnet, qat_data, qat_epochs, qat_lr, qat_frames, seed, progress)
-        proofs = derive_params(qnet)  # the fine-tuned weights get new integer parameters
-    meta = _meta(model, qnet, input_scale, method, len(frames), source, qat_epochs, model_spec)
-    graph = to_intgraph(qnet, proofs, meta)
+    calib_set: dict = {}  # read after capture, so an unsupported model is reported before a bad file
+
+    def frames() -> np.ndarray:
+        calib_set["frames"], calib_set["source"] = calibration_frames(calib, shape, calib_frames, seed)
+        return calib_set["frames"]
+
+    def meta(qnet: QuantNet) -> dict:
+        return _meta(model, qnet, input_scale, method, len(calib_set["frames"]), calib_set["source"], qat_epochs, model_spec)
+
+    qat = (lambda qnet: _qat(qnet, qat_data, qat_epochs, qat_lr, qat_frames, seed, progress)) if qat_epochs > 0 else None
+    art = front_end(model, shape, name, frames, input_scale, method, qat=qat, meta=meta, progress=progress)
+    graph, qnet, stats, proofs, ptq_graph, history = art.graph, art.qnet, art.stats, art.proofs, art.ptq_graph, art.qat_history
     accuracy = None
     if eval_data is not None:
         accuracy_table = plugins.hook("accuracy_table", "--eval-data")
         graphs = {"int8 PTQ": ptq_graph, "int8 QAT": graph} if qat_epochs > 0 else {"int8 PTQ": graph}
         accuracy = accuracy_table(model, graphs, eval_data, max_frames=eval_frames, progress=progress)
     report = build_report(graph, qnet, stats, proofs, history=history, accuracy=accuracy)
-    return QuantResult(graph, qnet, model, stats, proofs, report, ptq_proofs)
+    return QuantResult(graph, qnet, model, stats, proofs, report, art.ptq_proofs, art)
 
 
 def _qat(qnet: QuantNet, data, epochs: int, lr: float, frames: int | None, seed: int, progress: bool):
