@@ -24,7 +24,7 @@
  *  - The portable C99 path is the default; -DD2D_USE_XPULP selects the GAP8 Xpulp SIMD
  *    builtins (sdotp) in the inner loops of conv / pointwise / linear (same results).
  *
- * Which kernel a layer uses (d2d_deploy/kernels.py `kernel_function` is the one rule):
+ * Which kernel a layer uses (d2d_deploy/kernel_select.py `kernel_function` is the one rule):
  *   conv, kh == kw == 1            -> d2d_conv1x1_*     (pointwise)
  *   conv, in_c == 1                -> d2d_conv2d_c1_*   (sliding window; 3x3 stride 1 fast path)
  *   conv, otherwise                -> d2d_conv2d_*
@@ -33,7 +33,7 @@
  * No kernel needs scratch memory: the convolutions read the input tile in place (direct
  * convolution over the window rows, which are contiguous in HWC) instead of copying im2col
  * columns, and border pixels whose window touches the padding take a bounds-checked path.
- * d2d_deploy/kernels.py scratch_bytes() is therefore 0 for every op.
+ * d2d_deploy/kernel_select.py scratch_bytes() is therefore 0 for every op.
  */
 #ifndef D2D_KERNELS_H
 #define D2D_KERNELS_H
