@@ -20,7 +20,7 @@ import numpy as np
 
 import d2d_deploy
 from d2d_deploy import kernel_select
-from d2d_deploy.runtime_build import BACKEND_DIRS, RV32_MEMORY_FLAGS
+from d2d_deploy.runtime_build import BACKEND_DIRS, RUNTIME_DIR, RV32_MEMORY_FLAGS
 from d2d_deploy.codegen.layer_sources import LayerSource, c_ident, layer_sources
 from d2d_deploy.codegen.weights import ConstArray, c_literal, layer_constants
 from d2d_deploy.errors import D2DError
@@ -169,7 +169,7 @@ def _rv32_link_flags(ld_scripts: list[str]) -> str:
 
 def runtime_files() -> dict[str, bytes]:
     """gap8_runtime's sources, as runtime/<dir>/... (sorted, sources only)."""
-    root = resources.files("d2d_deploy") / "gap8_runtime"
+    root = RUNTIME_DIR
     out: dict[str, bytes] = {}
 
     def walk(node, rel: str) -> None:
