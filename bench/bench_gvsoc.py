@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from d2d_deploy import verify_gvsoc
+from d2d_deploy.verify import gvsoc as verify_gvsoc
 from d2d_deploy.codegen.emit import generate
 from d2d_deploy.codegen.project import write_project
 from d2d_deploy.verify import verify_backend

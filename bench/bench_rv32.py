@@ -20,7 +20,7 @@ from d2d_deploy.codegen import build as cbuild
 from d2d_deploy.codegen.emit import generate
 from d2d_deploy.codegen.project import write_project
 from d2d_deploy.verify import verify_backend
-from d2d_deploy.verify_c import perf_summary, render_perf
+from d2d_deploy.verify.c_backends import perf_summary, render_perf
 from network_args import network_arguments
 
 

@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from d2d_deploy import testing, verify_gvsoc
+from d2d_deploy.verify import gvsoc as verify_gvsoc
+from network_args import testing  # the test graphs (tests/random_graphs.py)
 from d2d_deploy.codegen.emit import generate
 from d2d_deploy.codegen.project import write_project
 from d2d_deploy.planner.plan import plan_network

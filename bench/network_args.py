@@ -4,8 +4,11 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
-from d2d_deploy import testing
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test graphs
+import random_graphs as testing  # noqa: E402
 from d2d_deploy.planner.plan import plan_network
 from d2d_deploy.targets import load_target
 from d2d_deploy.verify import load_frames

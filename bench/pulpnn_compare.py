@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from d2d_deploy import sim, verify_gvsoc
+from d2d_deploy import sim
+from d2d_deploy.verify import gvsoc as verify_gvsoc
 
 SHARED = Path(os.environ.get("D2D_SHARED") or Path(__file__).resolve().parents[1].parent / "shared")
 PULPNN = SHARED / "third_party" / "pulp-nn" / "32bit"

@@ -2,7 +2,7 @@
 asynchronous cluster DMA, Xpulp through .insn) equals the numpy simulator on every layer.
 
 Covering subset: the FCNN-like graph at the default target (36.7 KB L1, 8 cores, double
-buffered) and at 8 KiB / 1 core / single buffered; ten d2d_deploy.testing kinds at 8 KiB
+buffered) and at 8 KiB / 1 core / single buffered; twelve tests/random_graphs.py kinds at 8 KiB
 (forced tiling) with 8 and 1 cores and double buffering alternating, one of them with
 channel-split tiles; the portable kernels (XPULP=0) once. Faults injected into a generated
 project (one weight byte; a DMA wait removed; every prefetch into slot 0, the one being
@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from d2d_deploy import testing, verify_gvsoc
+import random_graphs as testing
+from d2d_deploy.verify import gvsoc as verify_gvsoc
 from d2d_deploy.errors import BuildError
 from d2d_deploy.planner.measured import compare_measured, render_measured
 from d2d_deploy.planner.plan import plan_network

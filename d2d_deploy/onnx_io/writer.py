@@ -1,6 +1,6 @@
 """IntGraph -> integer ONNX (opset 17, IR version 8) that onnxruntime executes bit-exactly.
 
-Encoding (see ../shared/DESIGN.md, "Integer ONNX encoding"): tensors are NCHW, activations
+Encoding (see docs/DESIGN.md, "Integer ONNX encoding"): tensors are NCHW, activations
 uint8/int8, every product and sum in int32 (ConvInteger/MatMulInteger) or int64 (Mul/Add).
   conv/dwconv/avgpool: ConvInteger (avgpool: all-ones depthwise weight) -> requant
   linear:  Transpose to NHWC -> Reshape [1, K] -> MatMulInteger(W^T) -> requant -> Reshape [1, C, 1, 1]
@@ -27,7 +27,7 @@ from d2d_deploy import __version__
 from d2d_deploy.atomic import write_bytes_atomic
 from d2d_deploy.ir import IntGraph, Layer
 from d2d_deploy.onnx_io.metadata import GRAPH_KEY, VERSION_KEY, graph_to_json, to_jsonable
-from d2d_deploy.onnx_io.params import LUT_NAMES, parameter_tensors
+from d2d_deploy.onnx_io.initializers import LUT_NAMES, parameter_tensors
 from d2d_deploy.onnx_io.validate import graph_problem
 
 OPSET = 17
