@@ -1,6 +1,6 @@
 """The FCNN on GVSoC gap8_revc: measured cluster cycles per layer and per frame, and the goals.
 
-Generates the project for an FCNN graph (default: d2d_deploy.testing.fcnn_like_graph, random
+Generates the project for an FCNN graph (default: tests/random_graphs.py fcnn_like_graph, random
 int8 weights; or --model model.q.onnx), builds it bare metal (runtime/backends/gvsoc, Debian's
 riscv64-unknown-elf-gcc, Xpulp through .insn), runs N frames on GVSoC (8 cores, the cluster
 DMA) and prints the per-layer table of `verify --backend gvsoc` plus the issue's goals, each

@@ -1,6 +1,6 @@
 """The FCNN on RV32 under QEMU: retired instructions per layer, per MAC and per frame.
 
-Generates the full project for an FCNN graph (default: d2d_deploy.testing.fcnn_like_graph,
+Generates the full project for an FCNN graph (default: tests/random_graphs.py fcnn_like_graph,
 random int8 weights; or --model model.q.onnx), builds it for rv32 (riscv64-unknown-elf-gcc
 -march=rv32imac -mabi=ilp32 -O3), runs N frames under qemu-system-riscv32 -icount shift=0 and
 prints, from minstret: each layer's kernel instructions (inside the compute forks), the DMA

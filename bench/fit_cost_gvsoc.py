@@ -1,6 +1,6 @@
 """Fit the cost model's ESTIMATE of conv layers to GVSoC gap8_revc measurements; held-out error.
 
-Runs a fitting set of graphs (FCNN-shaped at other sizes/widths, and d2d_deploy.testing
+Runs a fitting set of graphs (FCNN-shaped at other sizes/widths, and tests/random_graphs.py
 kinds) on GVSoC through `verify --backend gvsoc`'s code path, and fits, over their conv
 layers, measured cycles = a * estimated compute cycles (general conv kernel) + a1 * estimated
 compute cycles (single-input-channel kernel) + b * tiles + c, by least squares on the relative

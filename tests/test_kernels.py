@@ -6,7 +6,7 @@ sizes, padding on each edge, a tile's output channels as a sub-range of a bigger
 in_c not a multiple of 4, 1/2/3/8 cores, both input signedness variants, uint8 / int8 / narrow
 clamp ranges. The expected bytes come from d2d_deploy.sim (the golden integer semantics), never
 from the C. The same cases also run through the Xpulp SIMD code path (built on the host with
-ASan; gap8_runtime/include/d2d_xpulp.h then uses its host emulation of the instructions,
+ASan; d2d_deploy/gap8_runtime/include/d2d_xpulp.h then uses its host emulation of the instructions,
 which keeps signed and unsigned lanes apart). The runtime's
 host backend (DMA, L1, fork) is checked, including that ASan catches a write past an L1
 allocation; @pytest.mark.cross runs conv tiles and the runtime on rv32 under QEMU.

@@ -1,7 +1,7 @@
 /* pmsis.h -- OUR shim standing in for the GAP SDK's pmsis.h when PULP-NN's 32bit kernels
  * (../shared/third_party/pulp-nn, compiled from there, never copied) are built bare metal for
  * bench/bench_gvsoc.py: the team calls map onto d2d_runtime.h, the __builtin_pulp_* the
- * kernels use onto gap8_runtime/include/d2d_xpulp.h (.insn under Debian's GCC), the rest onto
+ * kernels use onto d2d_deploy/gap8_runtime/include/d2d_xpulp.h (.insn under Debian's GCC), the rest onto
  * plain C with the builtins' documented semantics (used only by kernels the bench does not run).
  * Build with -flax-vector-conversions: the PULP GCC builtins are lane-type agnostic. */
 #ifndef D2D_PULPNN_SHIM_PMSIS_H

@@ -26,7 +26,7 @@ static void ours(void *arg)
     const run_t *r = (const run_t *)arg;
     if (r->c->pointwise)
         d2d_conv1x1_u8_s8(&r->c->g, r->in, r->w, &r->rq, r->out, d2d_core_id(), d2d_n_cores());
-    else if (r->c->g.in_c == 1) /* the kernel codegen picks for one input channel (kernels.py) */
+    else if (r->c->g.in_c == 1) /* the kernel codegen picks for one input channel (kernel_select.py) */
         d2d_conv2d_c1_u8_s8(&r->c->g, r->in, r->w, &r->rq, r->out, d2d_core_id(), d2d_n_cores());
     else
         d2d_conv2d_u8_s8(&r->c->g, r->in, r->w, &r->rq, r->out, d2d_core_id(), d2d_n_cores());

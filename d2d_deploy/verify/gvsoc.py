@@ -5,7 +5,7 @@ Makefile.gvsoc (Debian's riscv64-unknown-elf-gcc; runtime/backends/gvsoc: FC boo
 power-up, 8 cores, the real asynchronous cluster DMA, Xpulp kernels through .insn), puts the
 frames into the ELF's .d2d_frames section (objcopy --update-section, no relink), runs it on
 GreenWaves' GVSoC model of the GAP8 (gapy, built once by `make gvsoc`) and parses what the
-harness (templates/c/verify_gvsoc.c) prints: every layer's output bytes and its counters.
+harness (d2d_deploy/templates/c/verify_gvsoc.c) prints: every layer's output bytes and its counters.
 
 Measured per layer (all "GVSoC gap8_revc": a model of the chip, not silicon): cluster cycles
 of core 0 over the layer (its forks end when the slowest core ends, so this is the layer's

@@ -3,7 +3,7 @@
  * in the ELF's .d2d_frames section, which d2d-deploy fills per run (objcopy
  * --update-section): "D2DFRM01", u32 n_frames, u32 frame_bytes, then the frames (HWC
  * uint8). Frame f is copied into camera buffer f % 2, as the camera would fill it.
- * Output, one line each, parsed by d2d_deploy/verify_gvsoc.py:
+ * Output, one line each, parsed by d2d_deploy/verify/gvsoc.py:
  *   "D2D L <layer> <hex of the layer's output bytes>"   after each layer
  *   "D2D P <layer> <total> <kernel> <dma wait> <forced waits> {<cycles> <instr> <ld stall>} x cores"
  *                                                         cluster cycles of core 0 over the layer,
