@@ -1,19 +1,24 @@
-"""Accuracy of the quantized FCNN on the synthetic test set: float vs int8 vs int8 + QAT vs onnxruntime.
+"""Accuracy of the quantized FCNN on the synthetic test set, like for like: float vs int8 vs QAT vs onnxruntime.
 
     python bench/quant_accuracy.py [--test-frames 2000 --calib-frames 256 --methods minmax,mse
-                                    --qat-epochs 2 --qat-frames 2000 --threads 2]
+                                    --qat-epochs 2 --qat-frames 2000 --resamples 1000 --threads 2]
 
 Reads bench/out/fcnn.pt, train.h5 and test.h5 (written by bench/train_results.py). Columns:
-  float       the checkpoint in float32 (decode_maps)
-  int8 PTQ    the IntGraph run by the numpy integer simulator, integer decode included
-  int8 QAT    the same after QAT fine-tuning of the fake-quant network (re-derived integers)
-  ORT QDQ     onnxruntime.quantization.quantize_static (QDQ, per-channel int8 weights, uint8
-              activations, MinMax) of the float model exported to ONNX, on the same calibration
-              frames, decoded in float with decode_maps
-Prints a markdown table of H2's paper_metrics and the goal checks (PTQ, else QAT, loses
-<= 0.01 R2 on u, v, d and <= 0.01 LED AUC, both where the LED side is in view and on all
-in-view frames; ours no worse than onnxruntime's); writes
-bench/out/quant_accuracy.json and .md (or --out-dir).
+  float          the checkpoint in float32
+  int8 PTQ       the IntGraph run by the numpy integer simulator
+  int8 QAT       the same after QAT fine-tuning of the fake-quant network (re-derived integers)
+  ORT QDQ u8     onnxruntime.quantization.quantize_static of the float model exported to ONNX:
+                 QDQ, per-channel symmetric int8 weights, asymmetric uint8 activations, MinMax
+  ORT QDQ s8     the same with symmetric int8 activations (ActivationSymmetric)
+Calibration (ours and onnxruntime's, the same frames) and QAT use the first frames of the
+checkpoint's training split (quant/training_split.py: the frames `d2d-deploy train` trained
+on, no validation frame). Every column is scored under both decodes (quant/accuracy.py):
+the integer decode (float and ORT logits rounded to the int8 PTQ head grid, then sim.decode)
+and the float decode (decode_maps; for int8 of q * s, the float-sigmoid pitfall). Every
+difference carries a paired bootstrap interval over the test frames (d2d_deploy/bootstrap.py).
+Prints the markdown tables and the goal checks (PTQ, else QAT, loses <= 0.01 R2 on u, v, d and
+<= 0.01 LED AUC under the integer decode, both where the LED side is in view and on all in-view
+frames); writes bench/out/quant_accuracy.json and .md (or --out-dir).
 """
 from __future__ import annotations
 
@@ -28,17 +33,24 @@ import numpy as np
 import torch
 
 from d2d_deploy.data import load_dataset
-from d2d_deploy.models import decode_maps, load_checkpoint
+from d2d_deploy.evaluate import write_json
+from d2d_deploy.models import load_checkpoint
 from d2d_deploy.quant import quantize_model
 from d2d_deploy.quant.accuracy import accuracy_table
 from d2d_deploy.quant.report import render_accuracy
+from d2d_deploy.quant.training_split import split_of_checkpoint, training_frames
 
 OUT = Path(__file__).resolve().parent / "out"
 GOAL = 0.01  # max loss of R2 (u, v, d) and of LED AUC
+GOAL_METRICS = {"u_r2": "R2 u", "v_r2": "R2 v", "d_r2": "R2 d", "led_auc_visible": "LED AUC (LED side in view)",
+                "led_auc": "LED AUC (all)"}
+ORT_VARIANTS = {"ORT QDQ u8": {"activation": "QUInt8", "symmetric": False},
+                "ORT QDQ s8 sym": {"activation": "QInt8", "symmetric": True}}
 
 
-def ort_qdq_predict(model, calib_images: np.ndarray, test_images: np.ndarray, batch: int = 64) -> dict:
-    """onnxruntime static QDQ quantization of the float model -> (u, v, d, led) on the test frames."""
+def ort_qdq_logits(model, calib_images: np.ndarray, test_images: np.ndarray, activation: str, symmetric: bool,
+                   batch: int = 64) -> np.ndarray:
+    """onnxruntime static QDQ quantization of the float model -> its head logits [N, 3, h, w] on the test frames."""
     import onnxruntime as ort
     from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType,
                                           quantize_static)
@@ -56,42 +68,28 @@ def ort_qdq_predict(model, calib_images: np.ndarray, test_images: np.ndarray, ba
         torch.onnx.export(model, (torch.zeros(1, 1, 160, 160),), str(fp), dynamo=False, input_names=["x"],
                           output_names=["logits"], dynamic_axes={"x": {0: "n"}, "logits": {0: "n"}}, opset_version=17)
         quantize_static(str(fp), str(qp), Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
-                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                        calibrate_method=CalibrationMethod.MinMax)
+                        activation_type=getattr(QuantType, activation), weight_type=QuantType.QInt8,
+                        calibrate_method=CalibrationMethod.MinMax,
+                        extra_options={"ActivationSymmetric": symmetric, "WeightSymmetric": True})
         session = ort.InferenceSession(str(qp), providers=["CPUExecutionProvider"])
-        logits = np.concatenate([session.run(None, {"x": test_images[i:i + batch, None].astype(np.float32) / 255})[0]
-                                 for i in range(0, len(test_images), batch)])
-    out = decode_maps(torch.from_numpy(logits), d_max=model.config.d_max, cell_px=8)
-    return {k: out[k].numpy().astype(np.float64) for k in ("u", "v", "d", "led")}
+        return np.concatenate([session.run(None, {"x": test_images[i:i + batch, None].astype(np.float32) / 255})[0]
+                               for i in range(0, len(test_images), batch)])
 
 
-def goal_rows(models: dict) -> list[str]:
-    ref = models["float"]
-
-    def losses(m):
-        return {"u": ref["u"]["r2"] - m["u"]["r2"], "v": ref["v"]["r2"] - m["v"]["r2"],
-                "d": ref["d"]["r2"] - m["d"]["r2"], "led_auc": ref["led_auc"] - m["led_auc"],
-                "led_auc_visible": ref["led_auc_visible"] - m["led_auc_visible"]}
-
-    keys = ("u", "v", "d", "led_auc_visible", "led_auc")
-    rows = ["| variant | R2 loss u | R2 loss v | R2 loss d | LED AUC loss (LED side in view) | LED AUC loss (all) "
-            "| within 0.01 |", "|---|---|---|---|---|---|---|"]
-    for name, m in models.items():
-        if name == "float":
+def goal_rows(table: dict) -> list[str]:
+    """Loss of each int8 column against float under the integer decode, with its interval."""
+    rows = ["| variant (integer decode) | " + " | ".join(f"{v} loss" for v in GOAL_METRICS.values())
+            + " | within 0.01 | within 0.01 at the interval's worse end |", "|---|" + "---|" * (len(GOAL_METRICS) + 2)]
+    for d in table["differences"]:
+        a, b = d["a"], d["b"]
+        if not (a == {"decode": "integer", "model": "float"} and b["decode"] == "integer"
+                and b["model"].startswith("int8")):
             continue
-        loss = losses(m)
-        ok = all(v <= GOAL for v in loss.values())
-        rows.append(f"| {name} | " + " | ".join(f"{loss[k]:+.4f}" for k in keys) +
-                    f" | {'yes' if ok else 'NO'} |")
-    if "ORT QDQ" in models:  # ours vs onnxruntime: loss minus ORT's loss (<= 0: ours no worse)
-        ort = losses(models["ORT QDQ"])
-        rows += ["", "| ours minus ORT QDQ (loss) | u | v | d | LED AUC (LED side in view) | LED AUC (all) |",
-                 "|---|---|---|---|---|---|"]
-        for name, m in models.items():
-            if name.startswith("int8"):
-                loss = losses(m)
-                rows.append(f"| {name} | " + " | ".join(f"{loss[k] - ort[k]:+.4f}" for k in keys)
-                            + " |")
+        m = {k: d["metrics"][k] for k in GOAL_METRICS}  # loss = -(b - a), so its interval is [-hi, -lo]
+        cells = [f"{-v['diff']:+.4f} [{-v['hi']:+.4f}, {-v['lo']:+.4f}]" for v in m.values()]
+        ok = all(-v["diff"] <= GOAL for v in m.values())
+        ok_worst = all(-v["lo"] <= GOAL for v in m.values())
+        rows.append(f"| {b['model']} | " + " | ".join(cells) + f" | {'yes' if ok else 'NO'} | {'yes' if ok_worst else 'NO'} |")
     return rows
 
 
@@ -106,6 +104,8 @@ def main() -> None:
     ap.add_argument("--qat-epochs", type=int, default=2)
     ap.add_argument("--qat-frames", type=int, default=2000)
     ap.add_argument("--qat-lr", type=float, default=1e-4)
+    ap.add_argument("--resamples", type=int, default=1000, help="bootstrap resamples of the test frames")
+    ap.add_argument("--bootstrap-seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--out-dir", default=str(OUT), help="where quant_accuracy.json/.md go")
     args = ap.parse_args()
@@ -116,7 +116,9 @@ def main() -> None:
             sys.exit(f"missing {path}: run bench/train_results.py first")
     t0 = time.perf_counter()
     model = load_checkpoint(args.checkpoint, expect_arch="fcnn")
-    calib = load_dataset(args.train, max_frames=args.calib_frames).image
+    split = split_of_checkpoint(args.checkpoint)
+    train = training_frames(load_dataset(args.train), split, args.train, "to calibrate on")
+    calib = train.image[:args.calib_frames]
     test = load_dataset(args.test, max_frames=args.test_frames)
     graphs, reports = {}, {}
     for method in args.methods.split(","):
@@ -125,23 +127,24 @@ def main() -> None:
         reports[method] = result.report
     best_method = args.methods.split(",")[0]
     if args.qat_epochs > 0:
-        train = load_dataset(args.train, split=0, max_frames=args.qat_frames)
         qat = quantize_model(load_checkpoint(args.checkpoint), calib, method=best_method, qat_epochs=args.qat_epochs,
-                             qat_data=train, qat_lr=args.qat_lr, progress=True)
+                             qat_data=train.subset(np.arange(min(args.qat_frames, len(train)))), qat_lr=args.qat_lr,
+                             progress=True)
         graphs[f"int8 QAT {best_method}"] = qat.graph
         reports["qat"] = qat.report
-    extra = {"ORT QDQ": ort_qdq_predict(model, calib, test.image)}
-    table = accuracy_table(model, graphs, test, extra=extra, label=args.test, progress=True)
-    text = "\n".join([render_accuracy(table), "", *goal_rows(table["models"]), "",
-                      f"calibration: first {len(calib)} frames of {args.train}; QAT: {args.qat_epochs} epochs on "
-                      f"{args.qat_frames} training frames, lr {args.qat_lr}; wall {time.perf_counter() - t0:.0f} s"])
+    extra = {name: ort_qdq_logits(model, calib, test.image, **variant) for name, variant in ORT_VARIANTS.items()}
+    table = accuracy_table(model, graphs, test, extra_logits=extra, label=args.test, progress=True,
+                           resamples=args.resamples, seed=args.bootstrap_seed)
+    text = "\n".join([render_accuracy(table), "", *goal_rows(table), "",
+                      f"calibration: the first {len(calib)} of the {len(train)} training frames of {args.train} "
+                      f"({split.describe()}); QAT: {args.qat_epochs} epochs on the first {min(args.qat_frames, len(train))} "
+                      f"of them, lr {args.qat_lr}; wall {time.perf_counter() - t0:.0f} s"])
     print(text)
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "quant_accuracy.json").write_text(json.dumps({"table": table, "args": vars(args),
-                                                         "min_margin_bits": {k: r["summary"]["min_int32_margin_bits"]
-                                                                             for k, r in reports.items()}},
-                                                        indent=2, default=float) + "\n")
+    write_json({"table": table, "args": vars(args), "calibration_split": split.describe(),
+                "min_margin_bits": {k: r["summary"]["min_int32_margin_bits"] for k, r in reports.items()}},
+               out_dir / "quant_accuracy.json")
     (out_dir / "quant_accuracy.md").write_text(text + "\n")
 
 

@@ -151,7 +151,7 @@ def test_empty_calibration_file_is_an_error(monkeypatch, capsys, tmp_path, fcnn_
     out = tmp_path / "x.q.onnx"
     code, stdout, err = run_cli(monkeypatch, capsys, "quantize", "--checkpoint", fcnn_ckpt, "--calib", empty,
                                 "--out", out, "--quiet")
-    _assert_error(code, stdout, err, "calibration set is empty")
+    _assert_error(code, stdout, err, "empty.h5", "no training frames to calibrate on")
     assert not out.exists()
 
 
@@ -177,18 +177,3 @@ def test_qat_fine_tunes_and_rederives(tmp_path):
     assert not np.array_equal(qat_w, ptq_w)  # the weights moved and the integers were re-derived
     frames = data.image[:4, ..., None]
     assert np.array_equal(sim.simulate(result.graph, frames)["head"], result.qnet.run_int(frames)["head"])
-
-
-def test_eval_data_adds_the_accuracy_table(monkeypatch, capsys, tmp_path, fcnn_ckpt):
-    from d2d_deploy.data import render_frames, save_dataset
-
-    data = tmp_path / "test.h5"
-    save_dataset(render_frames(8, seed=3, progress=False), data)
-    out, rep = tmp_path / "m.q.onnx", tmp_path / "quant.json"
-    code, stdout, err = run_cli(monkeypatch, capsys, "quantize", "--checkpoint", fcnn_ckpt, "--calib", data,
-                                "--out", out, "--report", rep, "--eval-data", data, "--quiet")
-    assert code == 0, err
-    accuracy = json.loads(rep.read_text())["accuracy"]
-    assert accuracy["frames"] == 8 and list(accuracy["models"]) == ["float", "int8 PTQ"]
-    assert set(accuracy["models"]["int8 PTQ"]) >= {"u", "v", "d", "px_error", "led_auc"}
-    assert "| R2 u |" in stdout

@@ -205,6 +205,8 @@ def _encode_layer(e: _Emitter, graph: IntGraph, layer: Layer) -> None:
 def model_props(graph: IntGraph) -> dict[str, str]:
     """metadata_props: the IntGraph JSON, the tool version, input scale and output decoding."""
     image = graph.tensor(graph.input)
+    decode_inputs = {layer.inputs[0] for layer in graph.layers if layer.op == "decode"}
+    rule = graph.meta.get("decode", {}).get("how_to_decode")  # quant/int_decode.HEAD_DECODE_RULE
     outputs = {}
     for name in graph.outputs:
         info = graph.tensor(name)
@@ -213,6 +215,8 @@ def model_props(graph: IntGraph) -> dict[str, str]:
         if producer.op == "decode":
             entry.update(fields=list(DECODE_OUTPUTS), units=["pixels * 256", "pixels * 256", "millimetres", "probability * 255"],
                          d_max_mm=int(producer.attrs["d_max_mm"]), cell_px=int(producer.attrs["cell_px"]))
+        if rule is not None and (producer.op == "decode" or name in decode_inputs):
+            entry["how_to_decode"] = rule
         outputs[name] = entry
     return {
         VERSION_KEY: __version__,

@@ -24,8 +24,10 @@ from d2d_deploy.ir import IntGraph
 from d2d_deploy.quant.calibrate import METHODS, calibrate
 from d2d_deploy.quant.capture import capture
 from d2d_deploy.quant.fakequant import QuantNet
+from d2d_deploy.quant.int_decode import DECODE_UNITS, HEAD_DECODE_RULE
 from d2d_deploy.quant.lower import to_intgraph
 from d2d_deploy.quant.params import LayerProof, derive_params
+from d2d_deploy.quant.training_split import TrainingSplit, split_of_checkpoint, training_frames
 
 DEFAULT_CALIB_FRAMES = 256
 DEFAULT_INPUT_SCALE = 1.0 / 255.0
@@ -110,23 +112,27 @@ def fit_frames(images: np.ndarray, input_shape: tuple[int, int, int], source: st
     return np.ascontiguousarray(images[:, top:top + h, left:left + w])
 
 
-def calibration_frames(calib, input_shape, frames: int | None, seed: int) -> tuple[np.ndarray, str]:
-    """calib: 'random', an .h5 path, a D2DDataset, or a uint8 array -> (frames [N,H,W,C], description)."""
+def calibration_frames(calib, input_shape, frames: int | None, seed: int,
+                       split: TrainingSplit = TrainingSplit()) -> tuple[np.ndarray, str]:
+    """calib: 'random', an .h5 path, a D2DDataset, or a uint8 array -> (frames [N,H,W,C], description).
+
+    From a dataset, the first frames of its training split (training_split.py): never a validation frame.
+    """
+    n = DEFAULT_CALIB_FRAMES if frames is None else frames
     if isinstance(calib, str) and calib == "random":
-        n = DEFAULT_CALIB_FRAMES if frames is None else frames
         if n <= 0:
             raise DataError("the calibration set is empty (--calib-frames 0)")
         c, h, w = input_shape
         rng = np.random.default_rng(seed)
         return rng.integers(0, 256, (n, h, w, c), dtype=np.uint8), f"random uint8 frames (seed {seed})"
-    if isinstance(calib, (str, Path)):
+    if isinstance(calib, (str, Path)) or hasattr(calib, "image"):
         from d2d_deploy.data import load_dataset
 
-        ds = load_dataset(calib, max_frames=DEFAULT_CALIB_FRAMES if frames is None else frames)
-        images, source = ds.image, str(calib)
-    elif hasattr(calib, "image"):
-        images, source = calib.image, "calibration dataset"
-        images = images[: (DEFAULT_CALIB_FRAMES if frames is None else frames)]
+        name = str(calib) if isinstance(calib, (str, Path)) else "calibration dataset"
+        train = training_frames(load_dataset(calib) if isinstance(calib, (str, Path)) else calib, split, name,
+                                "to calibrate on")
+        images = train.image[:n]
+        source = f"{name}: the first {len(images)} of its {len(train)} training frames ({split.describe()})"
     else:
         images, source = np.asarray(calib), "calibration frames"
         images = images if frames is None else images[:frames]
@@ -160,9 +166,8 @@ def _meta(model: nn.Module, qnet: QuantNet, input_scale: float, method: str, n_f
         meta["input_crop"] = {"frame_hw": [frame, frame], "top": int(model.crop_top),
                               "left": (frame - qnet.input_shape[2]) // 2}
     if qnet.decode is not None:
-        meta["decode"] = {"u_q8_per_px": 256, "v_q8_per_px": 256, "d_unit_m": 0.001, "led_scale": 255,
-                          "d_max_m": float(qnet.decode["d_max"]), "cell_px": int(qnet.decode["cell_px"]),
-                          "outputs": ["u_q8", "v_q8", "d_mm", "led_u8"]}
+        meta["decode"] = {**DECODE_UNITS, "d_max_m": float(qnet.decode["d_max"]), "cell_px": int(qnet.decode["cell_px"]),
+                          "outputs": ["u_q8", "v_q8", "d_mm", "led_u8"], "how_to_decode": HEAD_DECODE_RULE}
     return meta
 
 
@@ -178,14 +183,17 @@ def quantize_model(model: nn.Module | str | Path, calib="random", *, input_shape
         raise QuantizationError(f"--method '{method}': one of {', '.join(METHODS)}")
     if not input_scale > 0:
         raise QuantizationError(f"--input-scale {input_scale}: must be > 0")
+    split = TrainingSplit()
     if isinstance(model, (str, Path)) or model is None:
-        model = load_model(model, model_spec, arch)
+        checkpoint = model
+        model = load_model(checkpoint, model_spec, arch)
+        split = split_of_checkpoint(checkpoint)
     model = model.eval()
     shape = _input_shape(model, input_shape)
     name = name or getattr(model, "arch", None) or type(model).__name__
     graph_f = capture(model, shape, name)
     qnet = QuantNet(graph_f, model)
-    frames, source = calibration_frames(calib, shape, calib_frames, seed)
+    frames, source = calibration_frames(calib, shape, calib_frames, seed, split)
     stats = calibrate(qnet, frames, input_scale, method, progress=progress)
     proofs = derive_params(qnet)
     qnet.mode = "fake"
@@ -194,7 +202,7 @@ def quantize_model(model: nn.Module | str | Path, calib="random", *, input_shape
     if qat_epochs > 0:
         ptq_proofs = proofs
         ptq_graph = to_intgraph(qnet, proofs, {})
-        history = _qat(qnet, qat_data, qat_epochs, qat_lr, qat_frames, seed, progress)
+        history = _qat(qnet, qat_data, qat_epochs, qat_lr, qat_frames, seed, split, progress)
         proofs = derive_params(qnet)  # the fine-tuned weights get new integer parameters
     meta = _meta(model, qnet, input_scale, method, len(frames), source, qat_epochs, model_spec)
     graph = to_intgraph(qnet, proofs, meta)
@@ -208,7 +216,8 @@ def quantize_model(model: nn.Module | str | Path, calib="random", *, input_shape
     return QuantResult(graph, qnet, model, stats, proofs, report, ptq_proofs)
 
 
-def _qat(qnet: QuantNet, data, epochs: int, lr: float, frames: int | None, seed: int, progress: bool):
+def _qat(qnet: QuantNet, data, epochs: int, lr: float, frames: int | None, seed: int, split: TrainingSplit,
+         progress: bool):
     from d2d_deploy.train import train_model
 
     arch = getattr(qnet, "arch", None)
@@ -219,8 +228,10 @@ def _qat(qnet: QuantNet, data, epochs: int, lr: float, frames: int | None, seed:
     if isinstance(data, (str, Path)):
         from d2d_deploy.data import load_dataset
 
-        data = load_dataset(data, split=0, max_frames=frames)
-    elif frames is not None:
+        data = training_frames(load_dataset(data), split, str(data), "for QAT")
+    else:
+        data = training_frames(data, split, "QAT dataset", "for QAT")
+    if frames is not None:
         data = data.subset(np.arange(min(frames, len(data))))
     _, history = train_model(arch, data, epochs, model=qnet, lr=lr, seed=seed, progress=progress)
     qnet.eval()

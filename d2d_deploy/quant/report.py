@@ -87,24 +87,39 @@ def render_text(report: dict) -> str:
     return "\n".join(lines)
 
 
+def _cell(v, digits: int = 4) -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
+
+
 def render_accuracy(accuracy: dict) -> str:
-    """Markdown table of the paper metrics, one column per model variant."""
-    names = list(accuracy["models"])
-    rows = [("R2 u", lambda m: m["u"]["r2"]), ("R2 v", lambda m: m["v"]["r2"]), ("R2 d", lambda m: m["d"]["r2"]),
-            ("Pearson u", lambda m: m["u"]["pearson"]), ("Pearson v", lambda m: m["v"]["pearson"]),
-            ("Pearson d", lambda m: m["d"]["pearson"]),
-            ("px error median (px)", lambda m: m["px_error"]["median"]),
-            ("px error mean (px)", lambda m: m["px_error"]["mean"]),
-            ("LED AUC, LED side in view", lambda m: m.get("led_auc_visible")),
-            ("LED AUC, all in-view frames", lambda m: m["led_auc"])]
-    out = [f"accuracy on {accuracy['frames']} frames of {accuracy['data']}",
-           "| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    for label, get in rows:
+    """Markdown: one table of the paper metrics per decode (a column per model), then the
+    differences with their paired bootstrap intervals (quant/accuracy.py)."""
+    from d2d_deploy.quant.accuracy import METRICS
+
+    ref = accuracy["reference_graph"]
+    out = [f"accuracy on {accuracy['frames']} frames of {accuracy['data']} ({accuracy['n_in_view']} with the target "
+           f"in view, scored); float logits enter the integer decode on the head grid of '{ref['name']}' "
+           f"(scale {ref['head_scale']:.6g}, round half up, clamp {ref['head_clamp'][0]}..{ref['head_clamp'][1]})"]
+    for dec, table in accuracy["decodes"].items():
+        names = list(table["models"])
+        out += ["", f"{dec} decode: {table['description']}",
+                "| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+        for label, get in METRICS.values():
+            out.append(f"| {label} | " + " | ".join(_cell(get(table["models"][n])) for n in names) + " |")
+    boot = accuracy["bootstrap"]
+    out += ["", f"differences b - a, each with its {boot['level']:.0%} paired bootstrap interval ({boot['resamples']} "
+                f"resamples of the {accuracy['frames']} frames, seed {boot['seed']}); ~ marks an interval that "
+                "contains 0: a difference within the test set's resampling noise",
+            "| b - a | " + " | ".join(label for label, _ in METRICS.values()) + " |", "|---|" + "---|" * len(METRICS)]
+    for d in accuracy["differences"]:
+        a, b = d["a"], d["b"]
+        name = (f"{b['model']} - {a['model']} ({a['decode']} decode)" if a["decode"] == b["decode"]
+                else f"{a['model']}: {b['decode']} - {a['decode']} decode")
         cells = []
-        for n in names:
-            v = get(accuracy["models"][n])
-            cells.append("-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.4f}")
-        out.append(f"| {label} | " + " | ".join(cells) + " |")
+        for key in METRICS:
+            m = d["metrics"][key]
+            cells.append(f"{m['diff']:+.4f} [{m['lo']:+.4f}, {m['hi']:+.4f}]" + (" ~" if m["within_noise"] else ""))
+        out.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
