@@ -62,11 +62,6 @@ def int8_run(graph: IntGraph, images: np.ndarray, batch: int = 64, progress: boo
     return np.concatenate(outs), np.concatenate(maps)
 
 
-def int8_predict(graph: IntGraph, images: np.ndarray, batch: int = 64, progress: bool = True) -> dict[str, np.ndarray]:
-    """(u, v, d, led) of an FCNN IntGraph (with decode) on uint8 frames [N, H, W]: its own integer output."""
-    return decode_units(int8_run(graph, images, batch, progress)[0])
-
-
 @torch.no_grad()
 def float_logits(model, images: np.ndarray, batch: int = 256) -> np.ndarray:
     """The float FCNN's head logits [N, 3, h, w] on uint8 frames [N, H, W]."""

@@ -241,7 +241,8 @@ def _qat(qnet: QuantNet, data, epochs: int, lr: float, frames: int | None, seed:
 def quantize(model_or_checkpoint_path, calib="random", **kwargs) -> IntGraph:
     """Quantize a model (nn.Module or d2d_deploy checkpoint path) -> IntGraph (.to_onnx(path)).
 
-    calib: 'random' (uniform uint8 frames), an .h5 dataset path, a D2DDataset or uint8 frames.
+    calib: 'random' (uniform uint8 frames), an .h5 dataset path or a D2DDataset (the first frames of
+    its training split, quant/training_split.py), or uint8 frames (used as given).
     kwargs: input_shape (C,H,W), method ('minmax'|'percentile'|'mse'), calib_frames,
     input_scale, qat_epochs + qat_data, seed, model_spec ('pkg.mod:factory'), arch,
     report (path of quant.json), progress.
