@@ -11,8 +11,8 @@ How the integer model's outputs must be read (HEAD_DECODE_RULE, also written int
 model's metadata): use the decode output, or decode the int8 head maps with the decode
 layer's uint8 tables. Never with a float sigmoid of q * s: the head's range is capped at
 |logit| 6.24 (capture.SIGMOID_SATURATION), where the 8-bit table reaches 0, so the float
-sigmoid gives every background cell about sigmoid(-6.24) = 0.002 weight, 0.78 over a 20x20
-map, and the barycenter is pulled towards the map centre.
+sigmoid gives every background cell about sigmoid(-6.24) = 0.002 weight, about 0.75 over a
+20x20 map, as much as the few target cells carry, and the barycenter is pulled towards the map centre.
 """
 from __future__ import annotations
 
