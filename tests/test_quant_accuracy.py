@@ -190,7 +190,7 @@ def test_quantize_cli_calibrates_on_the_training_split_only(monkeypatch, capsys,
     train_ids = split_train_val(ds)[0].image[:, 0, 0].tolist()
     assert seen["ids"] == train_ids[:10] and not {1, 4, 5, 9}.intersection(seen["ids"])
     calibration = json.loads(rep.read_text())["meta"]["calibration"]
-    assert calibration["frames"] == 10 and "records no training split" in calibration["source"]
+    assert calibration["frames"] == 10 and "none recorded with the model" in calibration["source"]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -25,7 +25,7 @@ class TrainingSplit:
 
     def describe(self) -> str:
         rule = f"split 0 minus val_frac {self.val_frac:g} (seed {self.seed}), train.split_train_val"
-        return rule + ("" if self.recorded else "; the checkpoint records no training split")
+        return rule + ("" if self.recorded else "; none recorded with the model")
 
 
 def split_of_checkpoint(checkpoint: str | Path | None) -> TrainingSplit:
