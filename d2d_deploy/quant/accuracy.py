@@ -113,8 +113,9 @@ def difference_pairs(columns: list[str], graphs: list[str]) -> list[tuple[tuple[
 def accuracy_table(float_model, graphs: dict[str, IntGraph], data, max_frames: int | None = None,
                    extra_logits: dict[str, np.ndarray] | None = None, label: str | None = None, progress: bool = True,
                    resamples: int = DEFAULT_RESAMPLES, seed: int = 0, level: float = DEFAULT_LEVEL) -> dict:
-    """The like-for-like table as data: {"data", "frames", "n_in_view", "reference_graph", "decodes":
-    {decode: {"description", "models": {column: paper_metrics}}}, "differences": [...], "bootstrap"}.
+    """The like-for-like table as data: {"data", "frames", "n_in_view", "reference_graph", "metrics":
+    {key: label}, "decodes": {decode: {"description", "models": {column: paper_metrics}, "table":
+    {column: {key: value}}}}, "differences": [...], "bootstrap"}.
 
     data: a D2DDataset or an .h5 path (all its frames, or the first max_frames);
     extra_logits: further float head logits {name: [N, 3, h, w]} on the same frames (e.g. onnxruntime);
@@ -151,7 +152,9 @@ def accuracy_table(float_model, graphs: dict[str, IntGraph], data, max_frames: i
     scale, lo, hi = head_grid(graphs[ref])
     return {"data": source, "frames": len(ds), "n_in_view": full["integer", "float"]["n_in_view"],
             "reference_graph": {"name": ref, "head_scale": scale, "head_clamp": [lo, hi]},
-            "decodes": {dec: {"description": text, "models": {n: full[dec, n] for n in columns}}
+            "metrics": {key: label for key, (label, _) in METRICS.items()},
+            "decodes": {dec: {"description": text, "models": {n: full[dec, n] for n in columns},
+                              "table": {n: {m: get(full[dec, n]) for m, (_, get) in METRICS.items()} for n in columns}}
                         for dec, text in DECODES.items()},
             "differences": differences,
             "bootstrap": {"resamples": resamples, "seed": seed, "level": level, "over": "test frames, with replacement",

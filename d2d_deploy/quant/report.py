@@ -93,30 +93,29 @@ def _cell(v, digits: int = 4) -> str:
 
 def render_accuracy(accuracy: dict) -> str:
     """Markdown: one table of the paper metrics per decode (a column per model), then the
-    differences with their paired bootstrap intervals (quant/accuracy.py)."""
-    from d2d_deploy.quant.accuracy import METRICS
-
+    differences with their paired bootstrap intervals (quant/accuracy.py); the data names its metrics."""
+    labels = accuracy["metrics"]
     ref = accuracy["reference_graph"]
     out = [f"accuracy on {accuracy['frames']} frames of {accuracy['data']} ({accuracy['n_in_view']} with the target "
            f"in view, scored); float logits enter the integer decode on the head grid of '{ref['name']}' "
            f"(scale {ref['head_scale']:.6g}, round half up, clamp {ref['head_clamp'][0]}..{ref['head_clamp'][1]})"]
     for dec, table in accuracy["decodes"].items():
-        names = list(table["models"])
+        names = list(table["table"])
         out += ["", f"{dec} decode: {table['description']}",
                 "| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-        for label, get in METRICS.values():
-            out.append(f"| {label} | " + " | ".join(_cell(get(table["models"][n])) for n in names) + " |")
+        for key, label in labels.items():
+            out.append(f"| {label} | " + " | ".join(_cell(table["table"][n][key]) for n in names) + " |")
     boot = accuracy["bootstrap"]
     out += ["", f"differences b - a, each with its {boot['level']:.0%} paired bootstrap interval ({boot['resamples']} "
                 f"resamples of the {accuracy['frames']} frames, seed {boot['seed']}); ~ marks an interval that "
                 "contains 0: a difference within the test set's resampling noise",
-            "| b - a | " + " | ".join(label for label, _ in METRICS.values()) + " |", "|---|" + "---|" * len(METRICS)]
+            "| b - a | " + " | ".join(labels.values()) + " |", "|---|" + "---|" * len(labels)]
     for d in accuracy["differences"]:
         a, b = d["a"], d["b"]
         name = (f"{b['model']} - {a['model']} ({a['decode']} decode)" if a["decode"] == b["decode"]
                 else f"{a['model']}: {b['decode']} - {a['decode']} decode")
         cells = []
-        for key in METRICS:
+        for key in labels:
             m = d["metrics"][key]
             cells.append(f"{m['diff']:+.4f} [{m['lo']:+.4f}, {m['hi']:+.4f}]" + (" ~" if m["within_noise"] else ""))
         out.append(f"| {name} | " + " | ".join(cells) + " |")
