@@ -11,11 +11,11 @@ Reads bench/out/fcnn.pt, train.h5 and test.h5 (written by bench/train_results.py
                  QDQ, per-channel symmetric int8 weights, asymmetric uint8 activations, MinMax
   ORT QDQ s8     the same with symmetric int8 activations (ActivationSymmetric)
 Calibration (ours and onnxruntime's, the same frames) and QAT use the first frames of the
-checkpoint's training split (quant/training_split.py: the frames `d2d-deploy train` trained
-on, no validation frame). Every column is scored under both decodes (quant/accuracy.py):
+checkpoint's training split (d2d_drone/training_split.py: the frames `d2d-deploy train` trained
+on, no validation frame). Every column is scored under both decodes (d2d_drone/accuracy.py):
 the integer decode (float and ORT logits rounded to the int8 PTQ head grid, then sim.decode)
 and the float decode (decode_maps; for int8 of q * s, the float-sigmoid pitfall). Every
-difference carries a paired bootstrap interval over the test frames (d2d_deploy/bootstrap.py).
+difference carries a paired bootstrap interval over the test frames (d2d_drone/bootstrap.py).
 Prints the markdown tables and the goal checks (PTQ, else QAT, loses <= 0.01 R2 on u, v, d and
 <= 0.01 LED AUC under the integer decode, both where the LED side is in view and on all in-view
 frames); writes bench/out/quant_accuracy.json and .md (or --out-dir).
@@ -23,7 +23,6 @@ frames); writes bench/out/quant_accuracy.json and .md (or --out-dir).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import time
@@ -32,13 +31,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from d2d_deploy.data import load_dataset
-from d2d_deploy.evaluate import write_json
-from d2d_deploy.models import load_checkpoint
 from d2d_deploy.quant import quantize_model
-from d2d_deploy.quant.accuracy import accuracy_table
 from d2d_deploy.quant.report import render_accuracy
-from d2d_deploy.quant.training_split import split_of_checkpoint, training_frames
+from d2d_drone.accuracy import accuracy_table
+from d2d_drone.data import load_dataset
+from d2d_drone.evaluate import write_json
+from d2d_drone.models import load_checkpoint
+from d2d_drone.training_split import training_frames
 
 OUT = Path(__file__).resolve().parent / "out"
 GOAL = 0.01  # max loss of R2 (u, v, d) and of LED AUC
@@ -116,8 +115,7 @@ def main() -> None:
             sys.exit(f"missing {path}: run bench/train_results.py first")
     t0 = time.perf_counter()
     model = load_checkpoint(args.checkpoint, expect_arch="fcnn")
-    split = split_of_checkpoint(args.checkpoint)
-    train = training_frames(load_dataset(args.train), split, args.train, "to calibrate on")
+    train, rule = training_frames(args.train, args.checkpoint)
     calib = train.image[:args.calib_frames]
     test = load_dataset(args.test, max_frames=args.test_frames)
     graphs, reports = {}, {}
@@ -137,12 +135,12 @@ def main() -> None:
                            resamples=args.resamples, seed=args.bootstrap_seed)
     text = "\n".join([render_accuracy(table), "", *goal_rows(table), "",
                       f"calibration: the first {len(calib)} of the {len(train)} training frames of {args.train} "
-                      f"({split.describe()}); QAT: {args.qat_epochs} epochs on the first {min(args.qat_frames, len(train))} "
+                      f"({rule}); QAT: {args.qat_epochs} epochs on the first {min(args.qat_frames, len(train))} "
                       f"of them, lr {args.qat_lr}; wall {time.perf_counter() - t0:.0f} s"])
     print(text)
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_json({"table": table, "args": vars(args), "calibration_split": split.describe(),
+    write_json({"table": table, "args": vars(args), "calibration_split": rule,
                 "min_margin_bits": {k: r["summary"]["min_int32_margin_bits"] for k, r in reports.items()}},
                out_dir / "quant_accuracy.json")
     (out_dir / "quant_accuracy.md").write_text(text + "\n")

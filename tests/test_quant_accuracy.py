@@ -9,14 +9,14 @@ import pytest
 import torch
 
 from d2d_deploy import sim
-from d2d_deploy.bootstrap import paired_differences
-from d2d_deploy.data import render_frames, save_dataset
-from d2d_deploy.models import FCNN, save_checkpoint
+from d2d_drone.bootstrap import paired_differences
+from d2d_drone.data import render_frames, save_dataset
+from d2d_drone.models import FCNN, save_checkpoint
 from d2d_deploy.quant import quantize_model
 from d2d_deploy.quant.api import calibration_frames
 from d2d_deploy.quant.int_decode import decode_units, head_grid, integer_decode, quantize_head
-from d2d_deploy.quant.training_split import split_of_checkpoint
-from d2d_deploy.train import split_train_val
+from d2d_drone.training_split import split_of_checkpoint
+from d2d_drone.train import split_train_val
 from cli_runner import run_cli
 
 
@@ -71,7 +71,7 @@ def test_quantize_head_clamps_like_the_head_layer(fcnn_graph_and_frames):
 
 def test_float_sigmoid_of_the_int8_maps_is_the_pitfall_the_metadata_names(fcnn_graph_and_frames):
     """One target cell at the top code, the background at the bottom one (the capped range)."""
-    from d2d_deploy.quant.accuracy import float_decode
+    from d2d_drone.accuracy import float_decode
     from d2d_deploy.quant.int_decode import decode_int8_maps
 
     graph, _ = fcnn_graph_and_frames
@@ -140,7 +140,7 @@ def _numbered_dataset(n: int):
 
 
 def test_calibration_uses_exactly_the_frames_train_trains_on(monkeypatch, capsys, tmp_path):
-    import d2d_deploy.commands.train as train_cmd
+    import d2d_drone.commands.train as train_cmd
 
     data, ckpt = tmp_path / "train.h5", tmp_path / "fcnn.pt"
     ds = _numbered_dataset(40)
@@ -161,10 +161,10 @@ def test_calibration_uses_exactly_the_frames_train_trains_on(monkeypatch, capsys
 
     split = split_of_checkpoint(ckpt)
     assert (split.val_frac, split.seed, split.recorded) == (0.25, 3, True)
-    frames, source = calibration_frames(str(data), (1, 160, 160), None, 0, split)
+    frames, source = calibration_frames(str(data), (1, 160, 160), None, 0, ckpt)
     assert frames[:, 0, 0, 0].tolist() == trained_on["ids"]  # all of them (fewer than 256), in file order
     assert "training frames" in source
-    frames, _ = calibration_frames(str(data), (1, 160, 160), 8, 0, split)
+    frames, _ = calibration_frames(str(data), (1, 160, 160), 8, 0, ckpt)
     assert frames[:, 0, 0, 0].tolist() == trained_on["ids"][:8]
     assert set(frames[:, 0, 0, 0].tolist()).isdisjoint(val_ids)
 
@@ -175,14 +175,14 @@ def test_quantize_cli_calibrates_on_the_training_split_only(monkeypatch, capsys,
     save_dataset(ds, data)
     save_checkpoint(FCNN(), ckpt)  # no training record: the training frames are split 0
     seen = {}
-    import d2d_deploy.quant.api as api
-    original = api.calibrate
+    import d2d_deploy.quant.calibrate as calibrate_pass  # the driver imports it when the pass runs
+    original = calibrate_pass.calibrate
 
     def recording(qnet, frames, *args, **kwargs):
         seen["ids"] = frames[:, 0, 0, 0].tolist()
         return original(qnet, frames, *args, **kwargs)
 
-    monkeypatch.setattr(api, "calibrate", recording)
+    monkeypatch.setattr(calibrate_pass, "calibrate", recording)
     rep = tmp_path / "quant.json"
     code, _, err = run_cli(monkeypatch, capsys, "quantize", "--checkpoint", ckpt, "--calib", data, "--calib-frames", 10,
                            "--out", tmp_path / "m.q.onnx", "--report", rep, "--quiet")

@@ -9,7 +9,7 @@ import numpy as np
 
 from d2d_deploy.ir import IntGraph
 from d2d_deploy.quant.fakequant import QuantNet, weight_scale
-from d2d_deploy.quant.params import INT32_LIMIT, LayerProof
+from d2d_deploy.quant.int_params import INT32_LIMIT, LayerProof
 
 
 def _layer_entry(graph: IntGraph, q, stats: dict, proof: LayerProof | None) -> dict:
@@ -93,7 +93,8 @@ def _cell(v, digits: int = 4) -> str:
 
 def render_accuracy(accuracy: dict) -> str:
     """Markdown: one table of the paper metrics per decode (a column per model), then the
-    differences with their paired bootstrap intervals (quant/accuracy.py); the data names its metrics."""
+    differences with their paired bootstrap intervals. The data comes from the task's
+    accuracy_table hook (d2d_drone/accuracy.py) and names its metrics."""
     labels = accuracy["metrics"]
     ref = accuracy["reference_graph"]
     out = [f"accuracy on {accuracy['frames']} frames of {accuracy['data']} ({accuracy['n_in_view']} with the target "

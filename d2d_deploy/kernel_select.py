@@ -1,0 +1,49 @@
+"""The kernel-selection rule: which gap8_runtime kernel runs a layer, and its scratch memory.
+
+`kernel_function` is the one rule mapping a layer to its C function (codegen emits that name;
+gap8_runtime/include/d2d_kernels.h documents the same rule). `scratch_bytes` is what the
+planner budgets on top of a layer's tile buffers: 0 for every kernel, because the
+convolutions read the input tile in place (direct convolution over the HWC window rows, no
+im2col copy) and pooling, add, linear and decode need no work memory.
+How the runtime is located and built: d2d_deploy/runtime_build.py.
+"""
+from __future__ import annotations
+
+from d2d_deploy.errors import UnsupportedError
+
+TYPE_SUFFIX = {"uint8": "u8", "int8": "s8"}
+
+
+def _suffix(dtype: str, layer: str) -> str:
+    if dtype not in TYPE_SUFFIX:
+        raise UnsupportedError(f"layer {layer}: input dtype {dtype!r} has no kernel (uint8 or int8 only)")
+    return TYPE_SUFFIX[dtype]
+
+
+def kernel_function(op: str, kernel: tuple[int, int], in_c: int, in_dtypes: list[str], layer: str = "?") -> str:
+    """C function name of the kernel for one layer (in_dtypes: the dtype of each input tensor)."""
+    t = _suffix(in_dtypes[0], layer)
+    if op == "conv":
+        if tuple(kernel) == (1, 1):
+            return f"d2d_conv1x1_{t}_s8"
+        if in_c == 1:
+            return f"d2d_conv2d_c1_{t}_s8"
+        return f"d2d_conv2d_{t}_s8"
+    if op == "dwconv":
+        return f"d2d_dwconv2d_{t}_s8"
+    if op in ("maxpool", "avgpool"):
+        return f"d2d_{op}_{t}"
+    if op == "add":
+        return f"d2d_add_{t}_{_suffix(in_dtypes[1], layer)}"
+    if op == "linear":
+        return f"d2d_linear_{t}_s8"
+    if op == "decode":
+        if t != "s8":
+            raise UnsupportedError(f"layer {layer}: decode needs int8 maps, got {in_dtypes[0]}")
+        return "d2d_decode_s8"
+    raise UnsupportedError(f"layer {layer}: op {op!r} has no kernel")
+
+
+def scratch_bytes(op: str, kernel: tuple[int, int], in_c: int, n_cores: int) -> int:
+    """Scratch bytes for one layer's kernel call: 0 for every op (see the module docstring)."""
+    return 0
