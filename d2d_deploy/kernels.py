@@ -18,9 +18,20 @@ RUNTIME_DIR = Path(__file__).resolve().parent / "gap8_runtime"
 # backends/ sub-directories each backend compiles (host and rv32 share the sequential emulation)
 BACKEND_DIRS = {"host": ("common", "host"), "rv32": ("common", "rv32"), "pmsis": ("pmsis",)}
 
+
+
+def _gap8_dma_counters() -> int:
+    from d2d_deploy.targets import load_target
+
+    return int(load_target("gap8")["dma"]["max_outstanding_transfers"])
+
+
+# what every compile of the runtime needs (d2d_runtime.h: the DMA's transfer counters); generated
+# projects get the same define from their target
+RUNTIME_DEFINES = [f"-DD2D_DMA_MAX_OUTSTANDING={_gap8_dma_counters()}"]
 # compile flags (also needed, once, on the link command: -march/-mabi/--specs)
 RV32_CFLAGS = ["-march=rv32imac", "-mabi=ilp32", "--specs=picolibc.specs", "-O3", "-std=c99", "-Wall",
-               "-Wextra", "-Werror"]
+               "-Wextra", "-Werror", *RUNTIME_DEFINES]
 # link-only additions: picolibc's semihosting crt0 (argv, stdio, files and exit code through
 # QEMU), code at 0x80000000 and RAM in the rest of QEMU virt's 128 MiB
 RV32_LINK_FLAGS = ["--oslib=semihost", "--crt0=semihost", "-Wl,--defsym=__flash=0x80000000",

@@ -27,10 +27,10 @@ from d2d_deploy.ir import Layer, conv_out_size
 
 HARNESS = Path(__file__).parent / "kernel_harness"
 HOST_FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsanitize=address,undefined",
-              "-fno-sanitize-recover=all"]
+              "-fno-sanitize-recover=all", *kernels.RUNTIME_DEFINES]
 # the Xpulp-path build checks loop logic and bounds: ASan only (UBSan's overflow checks of the
 # whole kernel file again would double the suite's compile time for no new coverage)
-XPULP_FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsanitize=address", "-DD2D_USE_XPULP",
+XPULP_FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsanitize=address", "-DD2D_USE_XPULP", *kernels.RUNTIME_DEFINES,
                "-fno-strict-aliasing", "-include", str(HARNESS / "xpulp_emul.h")]
 KERNEL_IDS = {
     "d2d_conv2d_u8_s8": 0, "d2d_conv2d_s8_s8": 1, "d2d_conv1x1_u8_s8": 2, "d2d_conv1x1_s8_s8": 3,
@@ -401,6 +401,8 @@ def test_host_runtime_dma_l1_fork(runtime_driver_host):
     ("past_block", "AddressSanitizer: heap-buffer-overflow"),  # past the exactly-sized L1 block
     ("wait_unissued", "d2d_dma_wait: job"),
     ("dma_too_big", "70000 bytes is outside 1..65535 bytes"),
+    ("too_many_outstanding", "a transfer beyond the 16 outstanding ones the DMA has counters for"),
+    ("reuse_before_wait", "reused before its wait"),
 ])
 def test_host_runtime_catches_misuse(runtime_driver_host, mode, message):
     res = subprocess.run([str(runtime_driver_host), mode], capture_output=True, text=True, timeout=60)

@@ -169,6 +169,15 @@ def _rv32_link_flags(ld_scripts: list[str]) -> str:
             "-Wl,--defsym=__ram=0x80400000 -Wl,--defsym=__ram_size=0x07c00000")
 
 
+def dma_max_outstanding(target: dict) -> int:
+    """The DMA's hardware transfer counters (dma.max_outstanding_transfers): the C loop's job
+    ring has that many entries, so it never has more transfers in flight (d2d_runtime.h)."""
+    n = target["dma"].get("max_outstanding_transfers")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise D2DError(f"target '{target.get('name')}': dma.max_outstanding_transfers must be an integer >= 1, got {n!r}")
+    return n
+
+
 def runtime_files() -> dict[str, bytes]:
     """gap8_runtime's sources, as runtime/<dir>/... (sorted, sources only)."""
     root = resources.files("d2d_deploy") / "gap8_runtime"
@@ -215,7 +224,7 @@ def generate(graph: IntGraph, plan: NetworkPlan, model_name: str = "model.q.onnx
         "input_bytes": graph.tensor(graph.input).nbytes, "input_shape": graph.tensor(graph.input).shape,
         "frame_offsets": _frame_offsets(graph, plan), "arena_bytes": _arena_bytes(plan),
         "l1_bytes": max(s.l1.total for s in srcs),
-        "max_xfer_rows": max(max(r.xin.n_outer, r.xout.n_outer) for s in srcs for r in s.tiles),
+        "dma_max_outstanding": dma_max_outstanding(plan.target),
         "arrays": [a for s in srcs for _, a in sorted(consts[s.cid].items())],
         "decode": decode[-1] if decode else None, "n_cores": n_cores,
         "target": plan.target, "layer_files": [entry["file"] for entry in layers],
@@ -224,7 +233,7 @@ def generate(graph: IntGraph, plan: NetworkPlan, model_name: str = "model.q.onnx
     }
     env = _env()
     files: dict[str, bytes] = {}
-    for name in ("network.h", "network.c", "d2d_config.h", "weights.h", "weights.c", "main.c", "verify_main.c",
+    for name in ("network.h", "network.c", "weights.h", "weights.c", "main.c", "verify_main.c",
                  "Makefile", "Makefile.host", "Makefile.rv32", "README.md"):
         files[name] = env.get_template(name + ".j2").render(ctx).encode()
     layer_template = env.get_template("layer.c.j2")

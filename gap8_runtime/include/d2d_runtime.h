@@ -3,15 +3,20 @@
  * Three backends implement it: host and rv32 share backends/common/d2d_runtime_seq.c (the
  * sequential emulation of the cluster) plus their own counter file in backends/host|rv32/;
  * pmsis is backends/pmsis/d2d_runtime_pmsis.c.
- *  - host : gcc on x86. DMA = memcpy done at issue time (wait checks the job was issued);
- *           team fork runs every core id in turn; L1 = ONE heap block of exactly the bytes
- *           given to d2d_l1_init, so ASan catches a tile that overflows it (and, under ASan,
- *           the not-yet-allocated rest of the block is poisoned).
- *  - rv32 : bare-metal RV32IMC under QEMU (picolibc semihost). DMA = memcpy whose retired
- *           instructions are accumulated separately (d2d_perf_dma) so reports can subtract
- *           them; team fork = each core id in turn; d2d_perf_read = minstret.
- *  - pmsis: GAP8 with the GAP SDK (cluster DMA, pi_cl_team_fork, pmsis_l1_malloc).
- *           Compile with -DD2D_BACKEND_PMSIS (it needs pmsis.h for the DMA job type).
+ *  - host : gcc on x86. DMA = a copy done when the job is WAITED for, as late as a real DMA
+ *           may finish; the destination is poisoned from issue to wait, so a missing or
+ *           misplaced wait, or a prefetch into a buffer still being read, changes the output.
+ *           With D2D_DMA_RANDOM_SEED (compile-time define, or the environment variable of that
+ *           name on the host) outstanding jobs also complete at random earlier points, in
+ *           random order. Team fork runs every core id in turn; L1 = ONE heap block of exactly
+ *           the bytes given to d2d_l1_init, so ASan catches a tile that overflows it (and,
+ *           under ASan, the not-yet-allocated rest of the block is poisoned).
+ *  - rv32 : bare-metal RV32IMC under QEMU (picolibc semihost), the same emulation; the
+ *           instructions retired inside the DMA calls (copies and poisoning) are accumulated
+ *           separately (d2d_perf_dma) so reports can subtract them; d2d_perf_read = minstret.
+ *  - pmsis: GAP8 with the GAP SDK (cluster DMA, pi_cl_team_fork, pi_cl_l1_malloc on the
+ *           cluster device given to d2d_pmsis_set_cluster). Compile with -DD2D_BACKEND_PMSIS
+ *           (it needs pmsis.h for the DMA job type).
  *
  * Execution model (all backends): the per-layer tile loop runs on ONE core (the cluster
  * master, core 0): it issues DMA, waits, and calls d2d_team_fork(n_cores, fn, arg) for the
@@ -21,10 +26,16 @@
  * it is a no-op and cannot order work between core ids).
  *
  * DMA direction names: "l2" is the external (L2) side, "l1" the cluster-local side. Jobs are
- * started by the *_async calls and completed by d2d_dma_wait; one job = one transfer; a job
- * struct may be reused after its wait. Sizes: GAP8's cluster DMA (mchan) encodes sizes in 16
- * bits, so every transfer's total bytes and a 2D transfer's L2 stride are <= 65535 (host/rv32
- * check this and abort with a message, so a plan that breaks it fails before the board).
+ * started by the *_async calls and completed by d2d_dma_wait; one job = one transfer; the job
+ * struct must stay alive and untouched until its wait, and may be reused after it. Sizes:
+ * GAP8's cluster DMA (mchan) encodes sizes in 16 bits, so every transfer's total bytes and a
+ * 2D transfer's L2 stride are <= 65535 (host/rv32 check this and abort with a message, so a
+ * plan that breaks it fails before the board).
+ * Outstanding transfers: each holds one of the DMA's hardware counters from issue until its
+ * wait returns; when none is free, the issuing core stalls until one is freed -- by a wait of
+ * that same core, i.e. never. At most D2D_DMA_MAX_OUTSTANDING jobs may be outstanding at any
+ * time (the target's dma.max_outstanding_transfers, passed as -D by the generated Makefiles;
+ * host/rv32 abort past it).
  */
 #ifndef D2D_RUNTIME_H
 #define D2D_RUNTIME_H
@@ -42,6 +53,10 @@ extern "C" {
 /* Largest total bytes of one transfer and largest 2D L2 stride (GAP8 cluster DMA limit). */
 #define D2D_DMA_MAX_BYTES 65535u
 
+#ifndef D2D_DMA_MAX_OUTSTANDING
+#error "define D2D_DMA_MAX_OUTSTANDING: the target's dma.max_outstanding_transfers"
+#endif
+
 /* Round a byte count up to a multiple of 4 (what d2d_l1_alloc consumes per allocation). */
 #define D2D_ALIGN4(n) (((uint32_t)(n) + 3u) & ~3u)
 
@@ -49,14 +64,20 @@ extern "C" {
 typedef struct d2d_dma_job {
 #ifdef D2D_BACKEND_PMSIS
     pi_cl_dma_cmd_t cmd;
+#else
+    uint8_t *dst;       /* host/rv32: the copy done at completion */
+    const uint8_t *src;
+    uint32_t count, chunk, dst_stride, src_stride;
 #endif
     uint32_t state; /* host/rv32: issued marker, checked by d2d_dma_wait */
 } d2d_dma_job_t;
 
 /* ---- init / L1 -------------------------------------------------------------------------
- * d2d_runtime_init: once, before anything else (starts the perf counters where needed).
+ * d2d_runtime_init: once, before the first layer runs (starts the perf counters where needed;
+ *   on pmsis call it on the cluster master, whose cycle counter times the layers).
  * d2d_l1_init: reserves the L1 working area of `bytes` (one block; 0 on success, -1 if it
- *   cannot be had). On pmsis call it from cluster code (it uses pmsis_l1_malloc).
+ *   cannot be had, after printing the bytes asked and the largest free block). On pmsis call
+ *   it at start-up on the fabric controller, after d2d_pmsis_set_cluster (pi_cl_l1_malloc).
  * d2d_l1_alloc: bump allocation inside that block; returns a 4-byte aligned pointer and
  *   consumes D2D_ALIGN4(bytes); returns NULL (and prints why) when the block is exhausted,
  *   so size the block as the sum of D2D_ALIGN4 of the buffers.
@@ -67,6 +88,14 @@ int d2d_l1_init(uint32_t bytes);
 void *d2d_l1_alloc(uint32_t bytes);
 void d2d_l1_free(void *p, uint32_t bytes);
 void d2d_l1_deinit(void);
+
+#ifdef D2D_BACKEND_PMSIS
+/* pmsis: the opened cluster device every L1 allocation uses (pi_cl_l1_malloc / pi_cl_l1_free);
+ * set it on the FC after pi_cluster_open, before d2d_l1_init. */
+void d2d_pmsis_set_cluster(struct pi_device *cluster);
+/* pmsis: bytes of the largest block pi_cl_l1_malloc can give now (for error messages). */
+uint32_t d2d_pmsis_l1_largest_free(void);
+#endif
 
 /* ---- DMA (async + wait) ---------------------------------------------------------------
  * 1D: `bytes` contiguous bytes (1..D2D_DMA_MAX_BYTES).
@@ -101,7 +130,8 @@ void d2d_barrier(void);
  *   memcpy emulation's instructions; host: its microseconds; pmsis: 0, the DMA engine runs
  *   in parallel) -- subtract its difference to get the kernels' own count.
  * d2d_print: printf-style output for reports (host/rv32: stdout, which QEMU's semihosting
- *   sends to its stderr when stdout is not a terminal). */
+ *   sends to its stderr when stdout is not a terminal; pmsis: PulpOS's vprintf, gap8/rtos/
+ *   pulp/pulp-os/libs/io/fprintf.c, to the UART with io=uart or the debug bridge). */
 uint32_t d2d_perf_read(void);
 uint32_t d2d_perf_dma(void);
 void d2d_print(const char *fmt, ...);

@@ -1,78 +1,112 @@
 /* d2d_exec.c -- the generic double-buffered tile loop and the kernel wrappers it forks.
  *
- * See d2d_exec.h. Job bookkeeping: loads for tile i go to job set i % 2 (so tile i+1's
- * prefetch never waits on tile i's), stores to store set i % 2; a set's jobs are waited for
- * all together. D2D_MAX_XFER_ROWS (d2d_config.h, from the plan) bounds the 2D copies of one
- * transfer.
+ * See d2d_exec.h. DMA job bookkeeping: every transfer takes the next struct of a ring of
+ * D2D_DMA_MAX_OUTSTANDING jobs (the DMA's hardware counters, d2d_runtime.h); when the ring is
+ * full the oldest job is waited for first, so the loop never has more transfers outstanding
+ * than the engine has counters, whatever the tiling (a channel-sliced tile issues one copy per
+ * row). Waiting early only costs overlap, never correctness. The ring is a local of
+ * d2d_exec_layer: on GAP8 it lives on the cluster master's stack, in L1, as DORY and PULP-NN
+ * keep their DMA commands. Loads for tile i form job set i % 2 (so tile i+1's prefetch never
+ * waits on tile i's), stores store set i % 2; a set is a run of ring sequence numbers and is
+ * waited for all together.
  */
 #include "d2d_exec.h"
 
 #include <stddef.h>
 
-#include "d2d_config.h"
+typedef struct d2d_dma_ring {
+    d2d_dma_job_t job[D2D_DMA_MAX_OUTSTANDING];
+    uint32_t seq[D2D_DMA_MAX_OUTSTANDING]; /* sequence number of the job a busy slot holds */
+    uint8_t busy[D2D_DMA_MAX_OUTSTANDING]; /* issued, not yet waited for */
+    uint32_t next;                         /* sequence number of the next transfer */
+} d2d_dma_ring_t;
 
-#define D2D_LOAD_JOBS (2 * D2D_MAX_XFER_ROWS + 3)
-
+/* The jobs of one set: sequence numbers first .. end-1 (some may have been waited already). */
 typedef struct d2d_jobs {
-    d2d_dma_job_t job[D2D_LOAD_JOBS];
-    uint32_t n;
+    uint32_t first, end;
 } d2d_jobs_t;
 
-static d2d_jobs_t load_jobs[2], store_jobs[2];
-
-static void wait_all(d2d_jobs_t *set)
+static void ring_wait(d2d_dma_ring_t *ring, uint32_t slot)
 {
-    uint32_t k;
-    for (k = 0; k < set->n; k++)
-        d2d_dma_wait(&set->job[k]);
-    set->n = 0;
+    d2d_dma_wait(&ring->job[slot]);
+    ring->busy[slot] = 0;
 }
 
-static void xfer_in(d2d_jobs_t *set, uint8_t *l1, const uint8_t *l2, const d2d_xfer_t *x)
+/* The job struct for the next transfer of `set` (which must be the set filled last). */
+static d2d_dma_job_t *job_take(d2d_dma_ring_t *ring, d2d_jobs_t *set)
+{
+    uint32_t slot = ring->next % D2D_DMA_MAX_OUTSTANDING;
+    if (ring->busy[slot])
+        ring_wait(ring, slot); /* the oldest outstanding transfer */
+    ring->busy[slot] = 1;
+    ring->seq[slot] = ring->next++;
+    set->end = ring->next;
+    return &ring->job[slot];
+}
+
+static void set_begin(const d2d_dma_ring_t *ring, d2d_jobs_t *set)
+{
+    set->first = set->end = ring->next;
+}
+
+static void wait_all(d2d_dma_ring_t *ring, d2d_jobs_t *set)
+{
+    uint32_t s;
+    for (s = set->first; s != set->end; s++) {
+        uint32_t slot = s % D2D_DMA_MAX_OUTSTANDING;
+        if (ring->busy[slot] && ring->seq[slot] == s)
+            ring_wait(ring, slot);
+    }
+    set->first = set->end;
+}
+
+static void xfer_in(d2d_dma_ring_t *ring, d2d_jobs_t *set, uint8_t *l1, const uint8_t *l2, const d2d_xfer_t *x)
 {
     uint32_t o;
     for (o = 0; o < x->n_outer; o++) {
         const uint8_t *src = l2 + x->l2_off + o * x->outer_stride;
         uint8_t *dst = l1 + o * x->count * x->chunk;
         if (x->count == 1)
-            d2d_dma_l2_to_l1_async(&set->job[set->n++], dst, src, x->chunk);
+            d2d_dma_l2_to_l1_async(job_take(ring, set), dst, src, x->chunk);
         else
-            d2d_dma_l2_to_l1_2d_async(&set->job[set->n++], dst, src, x->count, x->chunk, x->stride);
+            d2d_dma_l2_to_l1_2d_async(job_take(ring, set), dst, src, x->count, x->chunk, x->stride);
     }
 }
 
-static void xfer_out(d2d_jobs_t *set, uint8_t *l2, const uint8_t *l1, const d2d_xfer_t *x)
+static void xfer_out(d2d_dma_ring_t *ring, d2d_jobs_t *set, uint8_t *l2, const uint8_t *l1, const d2d_xfer_t *x)
 {
     uint32_t o;
+    set_begin(ring, set);
     for (o = 0; o < x->n_outer; o++) {
         uint8_t *dst = l2 + x->l2_off + o * x->outer_stride;
         const uint8_t *src = l1 + o * x->count * x->chunk;
         if (x->count == 1)
-            d2d_dma_l1_to_l2_async(&set->job[set->n++], dst, src, x->chunk);
+            d2d_dma_l1_to_l2_async(job_take(ring, set), dst, src, x->chunk);
         else
-            d2d_dma_l1_to_l2_2d_async(&set->job[set->n++], dst, src, x->count, x->chunk, x->stride);
+            d2d_dma_l1_to_l2_2d_async(job_take(ring, set), dst, src, x->count, x->chunk, x->stride);
     }
 }
 
-static void issue_loads(const d2d_layer_t *L, const d2d_tile_t *t, uint8_t *l1, uint8_t *const *tensors,
-                        d2d_jobs_t *set)
+static void issue_loads(d2d_dma_ring_t *ring, const d2d_layer_t *L, const d2d_tile_t *t, uint8_t *l1,
+                        uint8_t *const *tensors, d2d_jobs_t *set)
 {
+    set_begin(ring, set);
     if (t->load_in) {
-        xfer_in(set, l1 + L->l1.x0[t->in_slot], tensors[L->in_tensor[0]], &t->xin);
+        xfer_in(ring, set, l1 + L->l1.x0[t->in_slot], tensors[L->in_tensor[0]], &t->xin);
         if (L->n_inputs == 2)
-            xfer_in(set, l1 + L->l1.x1[t->in_slot], tensors[L->in_tensor[1]], &t->xin);
+            xfer_in(ring, set, l1 + L->l1.x1[t->in_slot], tensors[L->in_tensor[1]], &t->xin);
     }
     if (t->load_params) {
         uint32_t n = t->g.out_c;
         if (L->weight != NULL)
-            d2d_dma_l2_to_l1_async(&set->job[set->n++], l1 + L->l1.w[t->w_slot],
+            d2d_dma_l2_to_l1_async(job_take(ring, set), l1 + L->l1.w[t->w_slot],
                                    L->weight + (uint32_t)t->c0 * L->w_row, n * L->w_row);
         if (L->lut != NULL)
-            d2d_dma_l2_to_l1_async(&set->job[set->n++], l1 + L->l1.w[t->w_slot], L->lut, L->lut_bytes);
+            d2d_dma_l2_to_l1_async(job_take(ring, set), l1 + L->l1.w[t->w_slot], L->lut, L->lut_bytes);
         if (L->kappa != NULL) {
             uint8_t *kl = l1 + L->l1.kl[t->w_slot];
-            d2d_dma_l2_to_l1_async(&set->job[set->n++], kl, L->kappa + t->c0, 4u * n);
-            d2d_dma_l2_to_l1_async(&set->job[set->n++], kl + 4u * n, L->lambda + t->c0, 4u * n);
+            d2d_dma_l2_to_l1_async(job_take(ring, set), kl, L->kappa + t->c0, 4u * n);
+            d2d_dma_l2_to_l1_async(job_take(ring, set), kl + 4u * n, L->lambda + t->c0, 4u * n);
         }
     }
 }
@@ -98,29 +132,47 @@ static void compute(const d2d_layer_t *L, const d2d_tile_t *t, uint8_t *l1)
 
 int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf_t *perf)
 {
-    uint32_t i, t0;
+    uint32_t i, t0, slot, leftover = 0;
+    d2d_dma_ring_t ring;
+    d2d_jobs_t load_jobs[2], store_jobs[2];
     uint8_t *out = tensors[L->out_tensor];
     uint8_t *l1 = (uint8_t *)d2d_l1_alloc(L->l1.total);
     if (l1 == NULL)
         return -1;
-    issue_loads(L, &L->tiles[0], l1, tensors, &load_jobs[0]);
+    ring.next = 0;
+    for (slot = 0; slot < D2D_DMA_MAX_OUTSTANDING; slot++)
+        ring.busy[slot] = 0;
+    for (i = 0; i < 2; i++) {
+        set_begin(&ring, &load_jobs[i]);
+        set_begin(&ring, &store_jobs[i]);
+    }
+    issue_loads(&ring, L, &L->tiles[0], l1, tensors, &load_jobs[0]);
     for (i = 0; i < L->n_tiles; i++) {
         const d2d_tile_t *t = &L->tiles[i];
         uint32_t set = L->buffers == 2 ? (i & 1u) : 0u;
         if (L->buffers == 2 && i + 1 < L->n_tiles)
-            issue_loads(L, &L->tiles[i + 1], l1, tensors, &load_jobs[set ^ 1u]);
-        wait_all(&load_jobs[set]);
-        wait_all(&store_jobs[set]); /* the store that last used this output slot */
+            issue_loads(&ring, L, &L->tiles[i + 1], l1, tensors, &load_jobs[set ^ 1u]);
+        wait_all(&ring, &load_jobs[set]);
+        wait_all(&ring, &store_jobs[set]); /* the store that last used this output slot */
         t0 = d2d_perf_read();
         compute(L, t, l1);
         perf->kernel += d2d_perf_read() - t0;
-        xfer_out(&store_jobs[set], out, l1 + L->l1.y[t->out_slot], &t->xout);
-        if (L->buffers == 1 && i + 1 < L->n_tiles) {
-            issue_loads(L, &L->tiles[i + 1], l1, tensors, &load_jobs[0]);
+        xfer_out(&ring, &store_jobs[set], out, l1 + L->l1.y[t->out_slot], &t->xout);
+        if (L->buffers == 1 && i + 1 < L->n_tiles)
+            issue_loads(&ring, L, &L->tiles[i + 1], l1, tensors, &load_jobs[0]);
+    }
+    wait_all(&ring, &store_jobs[0]);
+    wait_all(&ring, &store_jobs[1]);
+    /* Every job has been waited for by now; one that was not (a loop bug) would hold a DMA
+     * counter past the layer: wait for it, loudly, so the next layer starts clean. */
+    for (slot = 0; slot < D2D_DMA_MAX_OUTSTANDING; slot++) {
+        if (ring.busy[slot]) {
+            ring_wait(&ring, slot);
+            leftover++;
         }
     }
-    wait_all(&store_jobs[0]);
-    wait_all(&store_jobs[1]);
+    if (leftover != 0)
+        d2d_print("d2d_exec_layer %s: %lu DMA job(s) were never waited for\n", L->name, (unsigned long)leftover);
     d2d_l1_free(l1, L->l1.total);
     return 0;
 }

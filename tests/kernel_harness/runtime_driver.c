@@ -48,8 +48,15 @@ static int run_ok(void)
     b = (uint8_t *)d2d_l1_alloc(37); /* consumes D2D_ALIGN4(37) = 40: the block is full */
     CHECK(a != NULL && b != NULL && b == a + 100 && ((uintptr_t)b & 3u) == 0);
     CHECK(d2d_l1_alloc(1) == NULL);
-    /* 1D in: 100 bytes */
+    /* 1D in: 100 bytes. Between issue and wait the destination holds poison, and the source
+     * is read at completion (the wait): a byte changed after the issue arrives changed. */
     d2d_dma_l2_to_l1_async(&job, a, l2 + 5, 100);
+    CHECK(memcmp(a, l2 + 5, 100) != 0);
+    l2[5 + 17] ^= 0x5a;
+    d2d_dma_wait(&job);
+    CHECK(memcmp(a, l2 + 5, 100) == 0);
+    l2[5 + 17] ^= 0x5a;
+    d2d_dma_l2_to_l1_async(&job, a, l2 + 5, 100); /* the job struct is reusable after its wait */
     d2d_dma_wait(&job);
     CHECK(memcmp(a, l2 + 5, 100) == 0);
     /* 2D in: 9 rows of 4 bytes, L2 rows 11 bytes apart -> contiguous in L1 */
@@ -107,6 +114,22 @@ int main(int argc, char **argv)
         d2d_dma_job_t job;
         memset(&job, 0, sizeof job);
         d2d_dma_wait(&job);
+        return 0;
+    }
+    if (strcmp(mode, "too_many_outstanding") == 0) { /* one more than the DMA has counters */
+        static uint8_t src[4], dst[D2D_DMA_MAX_OUTSTANDING + 1][4];
+        static d2d_dma_job_t jobs[D2D_DMA_MAX_OUTSTANDING + 1];
+        d2d_runtime_init();
+        for (int i = 0; i <= D2D_DMA_MAX_OUTSTANDING; i++)
+            d2d_dma_l2_to_l1_async(&jobs[i], dst[i], src, sizeof src);
+        return 0;
+    }
+    if (strcmp(mode, "reuse_before_wait") == 0) {
+        static uint8_t src[4], dst[4];
+        d2d_dma_job_t job;
+        d2d_runtime_init();
+        d2d_dma_l2_to_l1_async(&job, dst, src, sizeof src);
+        d2d_dma_l2_to_l1_async(&job, dst, src, sizeof src);
         return 0;
     }
     if (strcmp(mode, "dma_too_big") == 0) {

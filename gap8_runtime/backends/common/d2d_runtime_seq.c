@@ -1,12 +1,21 @@
 /* d2d_runtime_seq.c -- the runtime of the two sequential emulation backends (host, rv32):
- * one core emulates the cluster. DMA is memcpy done at issue time, with the counter spent in
- * it accumulated for d2d_perf_dma; a team fork runs every core id in turn; L1 is one heap
+ * one core emulates the cluster. A team fork runs every core id in turn; L1 is one heap
  * block of exactly the size asked for, carved by a LIFO bump allocator. The counter itself
  * (d2d_perf_read) comes from the backend's own file.
  *
+ * DMA behaves like an engine running beside the core, at its most adversarial: issuing a job
+ * fills its destination with a poison pattern and copies nothing; the copy (reading the
+ * source as it is then) happens when the job completes, which is at its d2d_dma_wait -- or,
+ * with D2D_DMA_RANDOM_SEED set, possibly earlier: every DMA call then completes a random
+ * outstanding job with probability 1/2 first, so jobs finish in random order. A program
+ * that reads a destination before its wait, forgets a wait, or overwrites a source before
+ * the wait gets poison or late data and fails verification at that layer. The counter spent
+ * in the DMA calls (poisoning and copies) is accumulated for d2d_perf_dma.
+ *
  * Misuse that GAP8 would turn into silent corruption or a hang (a wait on a job never
- * issued, a transfer over the DMA's 16-bit size, a fork inside a fork, L1 exhausted) prints
- * one line naming the call and the numbers, then aborts.
+ * issued, a transfer over the DMA's 16-bit size, more than D2D_DMA_MAX_OUTSTANDING jobs
+ * outstanding, a fork inside a fork, L1 exhausted) prints one line naming the call and the
+ * numbers, then aborts.
  */
 #include <stdarg.h>
 #include <stdio.h>
@@ -25,8 +34,9 @@
 #endif
 
 /* job states: a 32-bit marker, so an uninitialised job is very unlikely to look issued */
-#define D2D_JOB_ISSUED 0x6a0b15edu
-#define D2D_JOB_DONE 0x0d0e0d0eu
+#define D2D_JOB_ISSUED 0x6a0b15edu /* destination poisoned, copy pending */
+#define D2D_JOB_DONE 0x0d0e0d0eu   /* copied (random mode: maybe before its wait), wait pending */
+#define D2D_JOB_WAITED 0x3a17ed00u /* waited for: the struct may be reused */
 
 static uint8_t *l1_base;
 static uint32_t l1_size, l1_used;
@@ -44,9 +54,57 @@ static void d2d_fail(const char *fmt, ...)
     abort();
 }
 
+/* Jobs issued and not yet waited for, in issue order: each holds a DMA counter until its
+ * wait, complete or not (as on GAP8). */
+static d2d_dma_job_t *outstanding[D2D_DMA_MAX_OUTSTANDING];
+static uint32_t n_outstanding;
+static uint32_t poison_state = 0x2545f491u, random_state; /* random_state 0: completion at wait only */
+
+static uint32_t xorshift(uint32_t *s)
+{
+    *s ^= *s << 13;
+    *s ^= *s >> 17;
+    *s ^= *s << 5;
+    return *s;
+}
+
+static void dma_random_init(void)
+{
+    const char *env = NULL;
+    uint32_t seed = 0;
+#ifdef D2D_DMA_RANDOM_SEED
+    seed = (uint32_t)(D2D_DMA_RANDOM_SEED);
+#endif
+#ifdef D2D_BACKEND_HOST
+    env = getenv("D2D_DMA_RANDOM_SEED");
+#endif
+    if (env != NULL && *env != '\0')
+        seed = (uint32_t)strtoul(env, NULL, 0);
+    random_state = seed;
+    if (seed)
+        d2d_print("d2d runtime: DMA jobs complete in random order (seed %lu)\n", (unsigned long)seed);
+}
+
+static uint32_t outstanding_index(const d2d_dma_job_t *job)
+{
+    uint32_t k;
+    for (k = 0; k < n_outstanding && outstanding[k] != job; k++)
+        ;
+    return k; /* n_outstanding: not outstanding */
+}
+
+/* The transfer itself: the source is read now, as the engine would at completion. */
+static void dma_complete(d2d_dma_job_t *job)
+{
+    for (uint32_t r = 0; r < job->count; r++)
+        memcpy(job->dst + (size_t)r * job->dst_stride, job->src + (size_t)r * job->src_stride, job->chunk);
+    job->state = D2D_JOB_DONE;
+}
+
 void d2d_runtime_init(void)
 {
     dma_counter_total = 0;
+    dma_random_init();
 }
 
 int d2d_l1_init(uint32_t bytes)
@@ -97,17 +155,43 @@ void d2d_l1_deinit(void)
     l1_size = l1_used = 0;
 }
 
-/* memcpy of `count` rows of `chunk` bytes, counting what the copy costs */
-static void dma_copy(d2d_dma_job_t *job, uint8_t *dst, const uint8_t *src, uint32_t count,
-                     uint32_t chunk, uint32_t dst_stride, uint32_t src_stride, const char *what)
+/* Random mode: maybe complete one outstanding job now, ahead of its wait. */
+static void dma_maybe_complete_one(void)
+{
+    if (random_state != 0 && n_outstanding > 0 && (xorshift(&random_state) & 1u)) {
+        d2d_dma_job_t *job = outstanding[xorshift(&random_state) % n_outstanding];
+        if (job->state == D2D_JOB_ISSUED)
+            dma_complete(job);
+    }
+}
+
+/* Start `count` rows of `chunk` bytes: poison the destination, record the copy for later. */
+static void dma_issue(d2d_dma_job_t *job, uint8_t *dst, const uint8_t *src, uint32_t count, uint32_t chunk,
+                      uint32_t dst_stride, uint32_t src_stride, const char *what)
 {
     uint32_t t0 = d2d_perf_read();
     if (count == 0 || chunk == 0 || (uint64_t)count * chunk > D2D_DMA_MAX_BYTES)
         d2d_fail("%s: %lu x %lu bytes is outside 1..%u bytes", what, (unsigned long)count,
                  (unsigned long)chunk, D2D_DMA_MAX_BYTES);
-    for (uint32_t r = 0; r < count; r++)
-        memcpy(dst + (size_t)r * dst_stride, src + (size_t)r * src_stride, chunk);
+    if (outstanding_index(job) < n_outstanding)
+        d2d_fail("%s: job %p reused before its wait", what, (void *)job);
+    dma_maybe_complete_one();
+    if (n_outstanding == D2D_DMA_MAX_OUTSTANDING)
+        d2d_fail("%s: a transfer beyond the %u outstanding ones the DMA has counters for (GAP8 would "
+                 "stall the issuing core forever); wait for one first", what, (unsigned)D2D_DMA_MAX_OUTSTANDING);
+    for (uint32_t r = 0; r < count; r++) {
+        uint8_t *row = dst + (size_t)r * dst_stride;
+        for (uint32_t i = 0; i < chunk; i++)
+            row[i] = (uint8_t)(xorshift(&poison_state) >> 24);
+    }
+    job->dst = dst;
+    job->src = src;
+    job->count = count;
+    job->chunk = chunk;
+    job->dst_stride = dst_stride;
+    job->src_stride = src_stride;
     job->state = D2D_JOB_ISSUED;
+    outstanding[n_outstanding++] = job;
     dma_counter_total += d2d_perf_read() - t0;
 }
 
@@ -120,35 +204,44 @@ static void check_2d(uint32_t chunk, uint32_t l2_stride, const char *what)
 
 void d2d_dma_l2_to_l1_async(d2d_dma_job_t *job, void *l1, const void *l2, uint32_t bytes)
 {
-    dma_copy(job, (uint8_t *)l1, (const uint8_t *)l2, 1, bytes, 0, 0, "d2d_dma_l2_to_l1_async");
+    dma_issue(job, (uint8_t *)l1, (const uint8_t *)l2, 1, bytes, 0, 0, "d2d_dma_l2_to_l1_async");
 }
 
 void d2d_dma_l1_to_l2_async(d2d_dma_job_t *job, void *l2, const void *l1, uint32_t bytes)
 {
-    dma_copy(job, (uint8_t *)l2, (const uint8_t *)l1, 1, bytes, 0, 0, "d2d_dma_l1_to_l2_async");
+    dma_issue(job, (uint8_t *)l2, (const uint8_t *)l1, 1, bytes, 0, 0, "d2d_dma_l1_to_l2_async");
 }
 
 void d2d_dma_l2_to_l1_2d_async(d2d_dma_job_t *job, void *l1, const void *l2, uint32_t count,
                                uint32_t chunk, uint32_t l2_stride)
 {
     check_2d(chunk, l2_stride, "d2d_dma_l2_to_l1_2d_async");
-    dma_copy(job, (uint8_t *)l1, (const uint8_t *)l2, count, chunk, chunk, l2_stride,
-             "d2d_dma_l2_to_l1_2d_async");
+    dma_issue(job, (uint8_t *)l1, (const uint8_t *)l2, count, chunk, chunk, l2_stride,
+              "d2d_dma_l2_to_l1_2d_async");
 }
 
 void d2d_dma_l1_to_l2_2d_async(d2d_dma_job_t *job, void *l2, const void *l1, uint32_t count,
                                uint32_t chunk, uint32_t l2_stride)
 {
     check_2d(chunk, l2_stride, "d2d_dma_l1_to_l2_2d_async");
-    dma_copy(job, (uint8_t *)l2, (const uint8_t *)l1, count, chunk, l2_stride, chunk,
-             "d2d_dma_l1_to_l2_2d_async");
+    dma_issue(job, (uint8_t *)l2, (const uint8_t *)l1, count, chunk, l2_stride, chunk,
+              "d2d_dma_l1_to_l2_2d_async");
 }
 
 void d2d_dma_wait(d2d_dma_job_t *job)
 {
-    if (job->state != D2D_JOB_ISSUED)
-        d2d_fail("d2d_dma_wait: job %p was not issued", (void *)job);
-    job->state = D2D_JOB_DONE;
+    uint32_t t0 = d2d_perf_read();
+    uint32_t k = outstanding_index(job);
+    if (k == n_outstanding)
+        d2d_fail("d2d_dma_wait: job %p was not issued (or was already waited for)", (void *)job);
+    dma_maybe_complete_one();
+    if (job->state == D2D_JOB_ISSUED)
+        dma_complete(job);
+    for (; k + 1 < n_outstanding; k++)
+        outstanding[k] = outstanding[k + 1];
+    n_outstanding--;
+    job->state = D2D_JOB_WAITED;
+    dma_counter_total += d2d_perf_read() - t0;
 }
 
 void d2d_team_fork(int n_cores, void (*fn)(void *arg), void *arg)

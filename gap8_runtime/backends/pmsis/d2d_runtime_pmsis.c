@@ -1,16 +1,19 @@
 /* d2d_runtime_pmsis.c -- the GAP8 backend of d2d_runtime.h on the GAP SDK's PMSIS API.
  *
- * NOT COMPILED IN THIS REPOSITORY'S CI: there is no GAP SDK here. It was written from the
- * PMSIS headers' documented signatures (pi_cl_dma_cmd(ext, loc, size, dir, cmd),
- * pi_cl_dma_cmd_2d(ext, loc, size, stride, length, dir, cmd) with size = total bytes,
- * stride = L2 bytes between row starts, length = bytes per row; pi_cl_dma_cmd_wait,
+ * Compiled in this repository's CI against the GAP SDK's own headers (gap_sdk a23026507efe,
+ * PulpOS v1 for GAP8: gap8/rtos/pulp/pulp-os + rtos/pmsis/api, tests/test_gap_sdk.py), not
+ * linked or run: there is no GAP toolchain here. Calls used: pi_cl_dma_cmd(ext, loc, size,
+ * dir, cmd), pi_cl_dma_cmd_2d(ext, loc, size, stride, length, dir, cmd) with size = total
+ * bytes, stride = L2 bytes between row starts, length = bytes per row; pi_cl_dma_cmd_wait,
  * pi_cl_team_fork(nb_cores, entry, arg), pi_cl_team_nb_cores, pi_cl_team_barrier,
- * pi_core_id, pmsis_l1_malloc / pmsis_l1_malloc_free, pi_perf_conf / reset / start / read).
- * Build with -DD2D_BACKEND_PMSIS (d2d_runtime.h then embeds pi_cl_dma_cmd_t in the job).
+ * pi_core_id, pi_cl_l1_malloc / pi_cl_l1_free on the cluster device, pi_perf_conf / reset /
+ * start / read. Build with -DD2D_BACKEND_PMSIS (d2d_runtime.h then embeds pi_cl_dma_cmd_t in
+ * the job).
  *
- * All calls except d2d_core_id / d2d_n_cores / d2d_barrier are made from the cluster master
- * (core 0), outside a fork: the tile loop issues DMA and forks the compute (see
- * d2d_runtime.h). d2d_l1_init must run on the cluster (inside the cluster task).
+ * d2d_l1_init runs at start-up on the fabric controller (the L1 block is reserved before the
+ * cluster task starts, so a shortage is reported with its numbers, not mid-network); every
+ * other call except d2d_core_id / d2d_n_cores / d2d_barrier is made from the cluster master
+ * (core 0), outside a fork: the tile loop issues DMA and forks the compute (d2d_runtime.h).
  */
 #include <stdarg.h>
 #include <stdio.h>
@@ -18,6 +21,7 @@
 #include "pmsis.h"
 #include "d2d_runtime.h"
 
+static struct pi_device *cluster_dev;
 static uint8_t *l1_base;
 static uint32_t l1_size, l1_used;
 
@@ -28,11 +32,41 @@ void d2d_runtime_init(void)
     pi_perf_start();
 }
 
+void d2d_pmsis_set_cluster(struct pi_device *cluster)
+{
+    cluster_dev = cluster;
+}
+
+uint32_t d2d_pmsis_l1_largest_free(void)
+{
+    /* The allocator has no query in the PMSIS API: bisect with allocate-and-free. */
+    uint32_t lo = 0, hi = 1u << 17; /* a block of lo bytes can be had, one of hi cannot */
+    while (cluster_dev != NULL && hi - lo > 4u) {
+        uint32_t mid = D2D_ALIGN4(lo + (hi - lo) / 2u);
+        void *p = pi_cl_l1_malloc(cluster_dev, mid);
+        if (p != NULL) {
+            pi_cl_l1_free(cluster_dev, p, (int)mid);
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    return lo;
+}
+
 int d2d_l1_init(uint32_t bytes)
 {
-    l1_base = (uint8_t *)pmsis_l1_malloc(bytes);
-    if (l1_base == NULL)
+    if (cluster_dev == NULL) {
+        printf("d2d_l1_init(%lu): no cluster device (call d2d_pmsis_set_cluster after pi_cluster_open)\n",
+               (unsigned long)bytes);
         return -1;
+    }
+    l1_base = (uint8_t *)pi_cl_l1_malloc(cluster_dev, bytes);
+    if (l1_base == NULL) {
+        printf("d2d_l1_init: L1 block of %lu B not available, the largest free block is %lu B\n",
+               (unsigned long)bytes, (unsigned long)d2d_pmsis_l1_largest_free());
+        return -1;
+    }
     l1_size = bytes;
     l1_used = 0;
     return 0;
@@ -61,7 +95,7 @@ void d2d_l1_free(void *p, uint32_t bytes)
 void d2d_l1_deinit(void)
 {
     if (l1_base != NULL)
-        pmsis_l1_malloc_free(l1_base, l1_size);
+        pi_cl_l1_free(cluster_dev, l1_base, (int)l1_size);
     l1_base = NULL;
     l1_size = l1_used = 0;
 }
