@@ -32,7 +32,7 @@ def build_shared(project: Path, backend: str) -> Path:
     """cbuild.build, reusing the runtime objects of the first project built for `backend`."""
     donor = _DONORS.get(backend)
     build_dir = cbuild.BUILD_DIRS[backend]
-    if donor is not None and donor != project and donor.exists() and _same_runtime(donor, project):
+    if donor is not None and donor != project and donor.exists() and _same_runtime(donor, project, backend):
         src = donor / build_dir / "runtime"
         for obj in sorted(src.rglob("*")):
             if obj.is_file():
@@ -44,10 +44,17 @@ def build_shared(project: Path, backend: str) -> Path:
     return program
 
 
-def _same_runtime(a: Path, b: Path) -> bool:
+def _same_runtime(a: Path, b: Path, backend: str) -> bool:
+    """Same runtime sources compiled with the same flags (e.g. the target's DMA counter define)."""
     files_a = sorted(p.relative_to(a) for p in (a / "runtime").rglob("*") if p.is_file())
     files_b = sorted(p.relative_to(b) for p in (b / "runtime").rglob("*") if p.is_file())
-    return files_a == files_b and all((a / f).read_bytes() == (b / f).read_bytes() for f in files_a)
+
+    def cflags(project: Path) -> str:
+        text = (project / f"Makefile.{backend}").read_text()
+        return text[text.index("CFLAGS"):text.index("BUILD =")]
+
+    return (files_a == files_b and cflags(a) == cflags(b)
+            and all((a / f).read_bytes() == (b / f).read_bytes() for f in files_a))
 
 
 def frames(graph, n: int, seed: int = 0) -> np.ndarray:

@@ -140,10 +140,27 @@ def run(project: Path, backend: str, graph: IntGraph, images: np.ndarray) -> Run
             raise BuildError(f"{project}: {backend} run did not finish in {RUN_TIMEOUT_S} s") from None
         log = proc.stdout + proc.stderr
         if proc.returncode != 0:
-            raise BuildError(f"{project}: {backend} run failed (exit {proc.returncode}): {_first_error(log)}")
+            raise BuildError(f"{project}: {backend} run failed (exit {proc.returncode}){_where_it_stopped(work, graph)}: "
+                             f"{_first_error(log)}")
         dump = (work / "dump.bin").read_bytes()
     outputs, perf = parse_dump(dump, graph, images.shape[0])
     return RunResult(outputs, perf, log)
+
+
+def _where_it_stopped(work: Path, graph: IntGraph) -> str:
+    """' in layer L (frame F)' from the partial dump.bin of a run that aborted, else ''."""
+    path = work / "dump.bin"
+    data = path.read_bytes() if path.is_file() else b""
+    if data[:8] != DUMP_MAGIC or len(data) < 16:
+        return ""
+    pos, frame = 16, 0
+    while True:
+        for layer in graph.layers:
+            pos += graph.tensor(layer.output).nbytes
+            if pos > len(data):
+                return f" in layer {layer.name} (frame {frame})"
+        pos += 4 * len(PERF_FIELDS) * len(graph.layers)
+        frame += 1
 
 
 SECTION_GROUPS = (("text", (".text", ".init", ".fini")), ("rodata", (".rodata", ".srodata")),

@@ -68,6 +68,7 @@ typedef struct d2d_dma_job {
     uint8_t *dst;       /* host/rv32: the copy done at completion */
     const uint8_t *src;
     uint32_t count, chunk, dst_stride, src_stride;
+    uint32_t to_l1;     /* 1: dst is the (contiguous) L1 side, 0: src is */
 #endif
     uint32_t state; /* host/rv32: issued marker, checked by d2d_dma_wait */
 } d2d_dma_job_t;

@@ -10,7 +10,9 @@
  * outstanding job with probability 1/2 first, so jobs finish in random order. A program
  * that reads a destination before its wait, forgets a wait, or overwrites a source before
  * the wait gets poison or late data and fails verification at that layer. The counter spent
- * in the DMA calls (poisoning and copies) is accumulated for d2d_perf_dma.
+ * in the DMA calls (poisoning and copies) is accumulated for d2d_perf_dma. Two transfers in
+ * flight at once whose L1 sides overlap, one of them writing L1 (a prefetch into a buffer
+ * that is still being filled or stored from), are an error whatever the completion order.
  *
  * Misuse that GAP8 would turn into silent corruption or a hang (a wait on a job never
  * issued, a transfer over the DMA's 16-bit size, more than D2D_DMA_MAX_OUTSTANDING jobs
@@ -167,8 +169,9 @@ static void dma_maybe_complete_one(void)
 
 /* Start `count` rows of `chunk` bytes: poison the destination, record the copy for later. */
 static void dma_issue(d2d_dma_job_t *job, uint8_t *dst, const uint8_t *src, uint32_t count, uint32_t chunk,
-                      uint32_t dst_stride, uint32_t src_stride, const char *what)
+                      uint32_t dst_stride, uint32_t src_stride, uint32_t to_l1, const char *what)
 {
+    const uint8_t *l1 = to_l1 ? dst : src;
     uint32_t t0 = d2d_perf_read();
     if (count == 0 || chunk == 0 || (uint64_t)count * chunk > D2D_DMA_MAX_BYTES)
         d2d_fail("%s: %lu x %lu bytes is outside 1..%u bytes", what, (unsigned long)count,
@@ -179,6 +182,13 @@ static void dma_issue(d2d_dma_job_t *job, uint8_t *dst, const uint8_t *src, uint
     if (n_outstanding == D2D_DMA_MAX_OUTSTANDING)
         d2d_fail("%s: a transfer beyond the %u outstanding ones the DMA has counters for (GAP8 would "
                  "stall the issuing core forever); wait for one first", what, (unsigned)D2D_DMA_MAX_OUTSTANDING);
+    for (uint32_t k = 0; k < n_outstanding; k++) {
+        const d2d_dma_job_t *o = outstanding[k];
+        const uint8_t *o_l1 = o->to_l1 ? o->dst : o->src;
+        if ((to_l1 || o->to_l1) && l1 < o_l1 + (size_t)o->count * o->chunk && o_l1 < l1 + (size_t)count * chunk)
+            d2d_fail("%s: its L1 bytes overlap those of a transfer still outstanding (%s L1), one of them "
+                     "writing L1: wait for that one first", what, o->to_l1 ? "into" : "from");
+    }
     for (uint32_t r = 0; r < count; r++) {
         uint8_t *row = dst + (size_t)r * dst_stride;
         for (uint32_t i = 0; i < chunk; i++)
@@ -190,6 +200,7 @@ static void dma_issue(d2d_dma_job_t *job, uint8_t *dst, const uint8_t *src, uint
     job->chunk = chunk;
     job->dst_stride = dst_stride;
     job->src_stride = src_stride;
+    job->to_l1 = to_l1;
     job->state = D2D_JOB_ISSUED;
     outstanding[n_outstanding++] = job;
     dma_counter_total += d2d_perf_read() - t0;
@@ -204,19 +215,19 @@ static void check_2d(uint32_t chunk, uint32_t l2_stride, const char *what)
 
 void d2d_dma_l2_to_l1_async(d2d_dma_job_t *job, void *l1, const void *l2, uint32_t bytes)
 {
-    dma_issue(job, (uint8_t *)l1, (const uint8_t *)l2, 1, bytes, 0, 0, "d2d_dma_l2_to_l1_async");
+    dma_issue(job, (uint8_t *)l1, (const uint8_t *)l2, 1, bytes, 0, 0, 1, "d2d_dma_l2_to_l1_async");
 }
 
 void d2d_dma_l1_to_l2_async(d2d_dma_job_t *job, void *l2, const void *l1, uint32_t bytes)
 {
-    dma_issue(job, (uint8_t *)l2, (const uint8_t *)l1, 1, bytes, 0, 0, "d2d_dma_l1_to_l2_async");
+    dma_issue(job, (uint8_t *)l2, (const uint8_t *)l1, 1, bytes, 0, 0, 0, "d2d_dma_l1_to_l2_async");
 }
 
 void d2d_dma_l2_to_l1_2d_async(d2d_dma_job_t *job, void *l1, const void *l2, uint32_t count,
                                uint32_t chunk, uint32_t l2_stride)
 {
     check_2d(chunk, l2_stride, "d2d_dma_l2_to_l1_2d_async");
-    dma_issue(job, (uint8_t *)l1, (const uint8_t *)l2, count, chunk, chunk, l2_stride,
+    dma_issue(job, (uint8_t *)l1, (const uint8_t *)l2, count, chunk, chunk, l2_stride, 1,
               "d2d_dma_l2_to_l1_2d_async");
 }
 
@@ -224,7 +235,7 @@ void d2d_dma_l1_to_l2_2d_async(d2d_dma_job_t *job, void *l2, const void *l1, uin
                                uint32_t chunk, uint32_t l2_stride)
 {
     check_2d(chunk, l2_stride, "d2d_dma_l1_to_l2_2d_async");
-    dma_issue(job, (uint8_t *)l2, (const uint8_t *)l1, count, chunk, l2_stride, chunk,
+    dma_issue(job, (uint8_t *)l2, (const uint8_t *)l1, count, chunk, l2_stride, chunk, 0,
               "d2d_dma_l1_to_l2_2d_async");
 }
 
