@@ -151,3 +151,13 @@ def test_main_zero_initialises_the_pmsis_structs(projects):
         assert decl in main
     assert re.search(r"pi_cluster_conf_init\(&conf\);\s*conf\.id = 0;", main)
     assert not re.search(r"pmsis_l1_malloc|^\s*struct pi_\w+ \w+;", main, re.M)  # no bare struct, no macro API
+
+
+def test_makefile_and_readme_carry_the_sdk_facts(projects):
+    makefile = (projects["fcnn"] / "Makefile").read_text()
+    flags = re.search(r"APP_CFLAGS \+= (.*?)\n(?!\t)", makefile, re.S).group(1)
+    assert all(f in flags.split() for f in ("-Wall", "-Wextra", "-Werror", "-fno-strict-aliasing",
+                                            "-DD2D_DMA_MAX_OUTSTANDING=16"))
+    readme = (projects["fcnn"] / "README.md").read_text()
+    assert "make clean all run io=uart" in readme and gap_sdk.SDK_COMMIT in readme
+    assert "ai_deck, gapuino_v3" in readme and "not run on silicon" in readme

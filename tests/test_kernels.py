@@ -32,7 +32,7 @@ HOST_FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsanitize=addr
 # the Xpulp-path build checks loop logic and bounds: ASan only (UBSan's overflow checks of the
 # whole kernel file again would double the suite's compile time for no new coverage)
 XPULP_FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsanitize=address", "-DD2D_USE_XPULP",
-               *kernels.RUNTIME_DEFINES]
+               *kernels.RUNTIME_DEFINES, "-fno-strict-aliasing"]
 KERNEL_IDS = {
     "d2d_conv2d_u8_s8": 0, "d2d_conv2d_s8_s8": 1, "d2d_conv1x1_u8_s8": 2, "d2d_conv1x1_s8_s8": 3,
     "d2d_conv2d_c1_u8_s8": 4, "d2d_conv2d_c1_s8_s8": 5, "d2d_dwconv2d_u8_s8": 6, "d2d_dwconv2d_s8_s8": 7,

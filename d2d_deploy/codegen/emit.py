@@ -19,7 +19,7 @@ import jinja2
 import numpy as np
 
 import d2d_deploy
-from d2d_deploy import kernels
+from d2d_deploy import gap_sdk, kernels
 from d2d_deploy.codegen.layer_sources import LayerSource, c_ident, layer_sources
 from d2d_deploy.codegen.weights import ConstArray, c_literal, layer_constants
 from d2d_deploy.errors import D2DError
@@ -230,6 +230,8 @@ def generate(graph: IntGraph, plan: NetworkPlan, model_name: str = "model.q.onnx
         "target": plan.target, "layer_files": [entry["file"] for entry in layers],
         "common_srcs": common_srcs, "backend_srcs": backend_srcs, "rv32_link_flags": _rv32_link_flags(ld_scripts),
         "app_name": "d2d_" + c_ident(graph.name),
+        "stacks_bytes": plan.target["l1"]["stacks_bytes"],
+        "gap_sdk": {"commit": gap_sdk.SDK_COMMIT, "configs": sorted(gap_sdk.CONFIGS)},
     }
     env = _env()
     files: dict[str, bytes] = {}
