@@ -93,27 +93,28 @@ def test_correct_project_passes(fcnn_onnx, fcnn_project):
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
+def _without_wait(project: Path, dst: Path, wait_line: str, layer: str) -> Path:
+    """A copy of `project` whose tile loop skips the wait call `wait_line` in `layer` only."""
+    call = wait_line.strip().split(";")[0] + ";"
+    out = _patched(project, dst, "d2d_exec.c", wait_line,
+                   f'        if (strcmp(L->name, "{layer}") != 0) /* injected: {layer} skips this wait */\n'
+                   f"            {call}\n")
+    text = (out / "d2d_exec.c").read_text()
+    (out / "d2d_exec.c").write_text(text.replace("#include <stddef.h>\n", "#include <stddef.h>\n#include <string.h>\n"))
+    return out
+
+
 def test_a_removed_load_wait_fails_at_that_layer(workdir, fcnn_onnx, fcnn_project):
-    project = _patched(fcnn_project, workdir / "no_load_wait", "d2d_exec.c",
-                       "        wait_all(&ring, &load_jobs[set]);\n",
-                       '        if (strcmp(L->name, "conv3") != 0) /* injected: conv3 forgets its loads */\n'
-                       "            wait_all(&ring, &load_jobs[set]);\n")
-    text = (project / "d2d_exec.c").read_text()
-    (project / "d2d_exec.c").write_text(text.replace("#include <stddef.h>\n", "#include <stddef.h>\n#include <string.h>\n"))
-    proc = _verify_host(fcnn_onnx, project)
-    _assert_fails_at(proc, "conv3", ["conv1", "conv2"])
+    project = _without_wait(fcnn_project, workdir / "no_load_wait", "        wait_all(&ring, &load_jobs[set]);\n", "conv3")
+    _assert_fails_at(_verify_host(fcnn_onnx, project), "conv3", ["conv1", "conv2"])
 
 
 def test_a_removed_store_wait_fails_at_that_layer(workdir, fcnn_onnx, fcnn_project):
     """conv2 computes into an output slot whose previous store has not been waited for."""
-    project = _patched(fcnn_project, workdir / "no_store_wait", "d2d_exec.c",
-                       "        wait_all(&ring, &store_jobs[set]); /* the store that last used this output slot */\n",
-                       '        if (strcmp(L->name, "conv2") != 0) /* injected */\n'
-                       "            wait_all(&ring, &store_jobs[set]);\n")
-    text = (project / "d2d_exec.c").read_text()
-    (project / "d2d_exec.c").write_text(text.replace("#include <stddef.h>\n", "#include <stddef.h>\n#include <string.h>\n"))
-    proc = _verify_host(fcnn_onnx, project)
-    _assert_fails_at(proc, "conv2", ["conv1"])
+    project = _without_wait(fcnn_project, workdir / "no_store_wait",
+                            "        wait_all(&ring, &store_jobs[set]); /* the store that last used this output slot */\n",
+                            "conv2")
+    _assert_fails_at(_verify_host(fcnn_onnx, project), "conv2", ["conv1"])
 
 
 def test_a_prefetch_into_the_slot_being_read_fails_at_that_layer(workdir, fcnn, fcnn_onnx, fcnn_project):

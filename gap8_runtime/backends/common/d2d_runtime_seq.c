@@ -3,16 +3,17 @@
  * block of exactly the size asked for, carved by a LIFO bump allocator. The counter itself
  * (d2d_perf_read) comes from the backend's own file.
  *
- * DMA behaves like an engine running beside the core, at its most adversarial: issuing a job
- * fills its destination with a poison pattern and copies nothing; the copy (reading the
- * source as it is then) happens when the job completes, which is at its d2d_dma_wait -- or,
- * with D2D_DMA_RANDOM_SEED set, possibly earlier: every DMA call then completes a random
- * outstanding job with probability 1/2 first, so jobs finish in random order. A program
- * that reads a destination before its wait, forgets a wait, or overwrites a source before
- * the wait gets poison or late data and fails verification at that layer. The counter spent
- * in the DMA calls (poisoning and copies) is accumulated for d2d_perf_dma. Two transfers in
- * flight at once whose L1 sides overlap, one of them writing L1 (a prefetch into a buffer
- * that is still being filled or stored from), are an error whatever the completion order.
+ * DMA behaves like an engine running beside the core, at its most adversarial: issuing a
+ * job fills its destination with a poison byte (a new one per job) and copies nothing; the
+ * copy (reading the source as it is then) happens when the job completes, which is at its
+ * d2d_dma_wait -- or, with D2D_DMA_RANDOM_SEED set, possibly earlier: every DMA call then
+ * completes a random outstanding job with probability 1/2 first, so jobs finish in random
+ * order. A program that reads a destination before its wait, forgets a wait, or overwrites a
+ * source before the wait gets poison or late data and fails verification at that layer. Two
+ * transfers in flight at once whose L1 sides overlap, one of them writing L1 (a prefetch into
+ * a buffer that is still being filled or stored from), are an error whatever the completion
+ * order. The counter spent in the DMA calls (poisoning and copies) is accumulated for
+ * d2d_perf_dma.
  *
  * Misuse that GAP8 would turn into silent corruption or a hang (a wait on a job never
  * issued, a transfer over the DMA's 16-bit size, more than D2D_DMA_MAX_OUTSTANDING jobs
@@ -172,6 +173,7 @@ static void dma_issue(d2d_dma_job_t *job, uint8_t *dst, const uint8_t *src, uint
                       uint32_t dst_stride, uint32_t src_stride, uint32_t to_l1, const char *what)
 {
     const uint8_t *l1 = to_l1 ? dst : src;
+    uint8_t poison;
     uint32_t t0 = d2d_perf_read();
     if (count == 0 || chunk == 0 || (uint64_t)count * chunk > D2D_DMA_MAX_BYTES)
         d2d_fail("%s: %lu x %lu bytes is outside 1..%u bytes", what, (unsigned long)count,
@@ -189,11 +191,9 @@ static void dma_issue(d2d_dma_job_t *job, uint8_t *dst, const uint8_t *src, uint
             d2d_fail("%s: its L1 bytes overlap those of a transfer still outstanding (%s L1), one of them "
                      "writing L1: wait for that one first", what, o->to_l1 ? "into" : "from");
     }
-    for (uint32_t r = 0; r < count; r++) {
-        uint8_t *row = dst + (size_t)r * dst_stride;
-        for (uint32_t i = 0; i < chunk; i++)
-            row[i] = (uint8_t)(xorshift(&poison_state) >> 24);
-    }
+    poison = (uint8_t)(xorshift(&poison_state) >> 24); /* a fresh byte per job, so poisons differ */
+    for (uint32_t r = 0; r < count; r++)
+        memset(dst + (size_t)r * dst_stride, poison, chunk);
     job->dst = dst;
     job->src = src;
     job->count = count;
