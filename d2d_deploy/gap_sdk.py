@@ -4,8 +4,10 @@ compile against them.
 The project builds with the GAP SDK's PMSIS on PulpOS v1 (gap_sdk's utils/rules/pmsis_rules.mk
 picks it for GAP8 when PMSIS_OS=pulpos, the default). Its headers come from $GAP_SDK_HOME (a
 user's own SDK) or from the trimmed snapshot beside the repository
-(../shared/third_party/gap_sdk/gap_sdk-<commit>-gvsoc-subset.tar.xz), whose header directories
-are extracted once into ${XDG_CACHE_HOME:-~/.cache}/d2d-deploy/gap_sdk-<commit>-headers.
+(../shared/third_party/gap_sdk/gap_sdk-<commit>-gvsoc-subset.tar.xz), whose PulpOS v1 tree and
+PMSIS/archi/hal header directories are extracted once into
+${XDG_CACHE_HOME:-~/.cache}/d2d-deploy/gap_sdk-<commit>-pulpos (d2d_deploy/pulpos_gvsoc.py
+builds PulpOS itself from the same tree).
 
 `sdk_cflags(root, config)` are the flags of the SDK's own application build for GAP8 (the
 -I/-include of gap8/rtos/pulp/pulp-os/mk/gap/__flags.mk, PulpOS's own stdio.h/string.h first)
@@ -31,6 +33,7 @@ CONFIGS = {"ai_deck": ("gap_rev1", "CONFIG_AI_DECK"), "gapuino_v3": ("gap8_revc"
 # PulpOS v1 header directories, in the SDK's include order (io first: PulpOS's own libc headers)
 INCLUDE_DIRS = ("gap8/rtos/pulp/pulp-os/include/io", "gap8/rtos/pulp/pulp-os/include", "rtos/pmsis/api/include",
                 "gap8/rtos/pulp/archi_pulp/include", "gap8/rtos/pulp/hal_pulp/include")
+PULPOS_DIR = "gap8/rtos/pulp/pulp-os"  # PulpOS v1 sources (kernel, drivers, libs, rules/<chip>/link.ld)
 ARCH_FLAGS = ["-march=rv32imc_zicsr", "-mabi=ilp32", "-D__riscv__", "-DRV_ISA_RV32", "--specs=picolibc.specs"]
 # the SDK's own warning and section flags for applications (pulp-os mk/gap/__flags.mk), minus its -Wno-unused-*
 SDK_WARN_FLAGS = ["-Wundef", "-fdata-sections", "-ffunction-sections"]
@@ -38,7 +41,7 @@ SDK_WARN_FLAGS = ["-Wundef", "-fdata-sections", "-ffunction-sections"]
 
 def cache_dir() -> Path:
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "d2d-deploy" / f"gap_sdk-{SDK_COMMIT[:7]}-headers"
+    return Path(base) / "d2d-deploy" / f"gap_sdk-{SDK_COMMIT[:7]}-pulpos"
 
 
 def tarball_path(repo_root: Path) -> Path:
@@ -46,7 +49,8 @@ def tarball_path(repo_root: Path) -> Path:
 
 
 def _has_headers(root: Path) -> bool:
-    return all((root / d).is_dir() for d in INCLUDE_DIRS) and (root / INCLUDE_DIRS[1] / "pmsis.h").is_file()
+    return all((root / d).is_dir() for d in INCLUDE_DIRS + (f"{PULPOS_DIR}/kernel",)) and \
+        (root / INCLUDE_DIRS[1] / "pmsis.h").is_file()
 
 
 def sdk_root(repo_root: Path) -> Path:
@@ -67,10 +71,10 @@ def sdk_root(repo_root: Path) -> Path:
 
 
 def _extract_headers(tarball: Path, dest: Path) -> None:
-    """Extract only the header directories, into a temporary sibling renamed into place."""
+    """Extract PulpOS v1 and the header directories, into a temporary sibling renamed into place."""
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.tmp-", dir=dest.parent))
-    prefixes = tuple(f"gap_sdk/{d}/" for d in INCLUDE_DIRS)
+    prefixes = tuple(f"gap_sdk/{d}/" for d in INCLUDE_DIRS + (PULPOS_DIR,))
     try:
         with tarfile.open(tarball) as tar:
             members = [m for m in tar.getmembers() if (m.isfile() or m.isdir()) and m.name.startswith(prefixes)]
