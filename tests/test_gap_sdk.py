@@ -160,4 +160,4 @@ def test_makefile_and_readme_carry_the_sdk_facts(projects):
                                             "-DD2D_DMA_MAX_OUTSTANDING=16"))
     readme = (projects["fcnn"] / "README.md").read_text()
     assert "make clean all run io=uart" in readme and gap_sdk.SDK_COMMIT in readme
-    assert "ai_deck, gapuino_v3" in readme and "not run on silicon" in readme
+    assert "ai_deck, gapuino_v3" in readme and "Not run on silicon." in readme
