@@ -169,3 +169,14 @@ def test_every_layer_kind_bit_exact_with_random_completion(workdir, monkeypatch)
     project = make_project(workdir / "all_ops", graph, {"l1": 4096})
     report, _ = run_and_compare(project, "host", graph, frames(graph, 3, seed=3))
     assert_exact(report)
+
+
+def test_target_without_the_dma_counter_limit_is_refused(fcnn, tmp_path):
+    from d2d_deploy.errors import D2DError
+
+    raw = json.loads((resources.files("d2d_deploy.targets") / "gap8.json").read_text())
+    del raw["dma"]["max_outstanding_transfers"]
+    (tmp_path / "gap8_nolimit.json").write_text(json.dumps(raw))
+    plan = plan_network(fcnn, load_target(str(tmp_path / "gap8_nolimit.json")))
+    with pytest.raises(D2DError, match=r"dma\.max_outstanding_transfers must be an integer >= 1, got None"):
+        generate(fcnn, plan)
