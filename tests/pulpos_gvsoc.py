@@ -16,7 +16,8 @@ gap_sdk.py) with that toolchain all the same:
     SDK's GAP8 header flags, linked with PulpOS's link.ld for the chip.
 Only the drivers the runtime references are built (no camera, SPI, I2C, I2S, HWCE).
 
-Lives in tests/ (it uses tests/gap_sdk_rules). `build(project, work, repo_root)` returns the ELF; `run(elf, launcher, work)` runs it with GVSoC's gapy
+Lives in tests/ (it uses tests/gap_sdk_rules). `build(project, work, repo_root)` returns the ELF (built with CRC=1: main.c then prints each
+layer output's CRC-32); `run(elf, launcher, work)` runs it with GVSoC's gapy
 launcher (the gvsoc build's bin/gvsoc-run, D2D_GVSOC_RUN) and returns what the program printed.
     D2D_GVSOC_RUN=<gvsoc build>/bin/gvsoc-run python tests/pulpos_gvsoc.py PROJECT_DIR WORK_DIR
 """
@@ -165,15 +166,15 @@ def build_runtime(root: Path, work: Path) -> list[Path]:
     return objects
 
 
-def build(project: Path, work: Path, repo_root: Path, xpulp: int = 1) -> Path:
-    """The project (its Makefile, XPULP=xpulp) linked with PulpOS v1 for gap8_revc: work/app.elf."""
+def build(project: Path, work: Path, repo_root: Path, xpulp: int = 1, crc: int = 1) -> Path:
+    """The project (its Makefile, XPULP=xpulp, CRC=crc) linked with PulpOS v1 for gap8_revc: work/app.elf."""
     root = gap_sdk.sdk_root(repo_root)
     work = Path(work).resolve()
     work.mkdir(parents=True, exist_ok=True)
     runtime = build_runtime(root, work)
     rules = Path(repo_root).resolve() / "tests" / "gap_sdk_rules"
     app = work / "app"
-    _run(["make", "-s", "-j2", f"RULES_DIR={rules}", f"XPULP={xpulp}", f"BUILD={app}",
+    _run(["make", "-s", "-j2", f"RULES_DIR={rules}", f"XPULP={xpulp}", f"CRC={crc}", f"BUILD={app}",
           "SDK_CFLAGS=" + " ".join(_flags(root, work)), "CHECK_CFLAGS=-Wno-error=unused-function"], cwd=Path(project))
     libgcc = subprocess.run([CC, "-march=rv32imac", "-mabi=ilp32", "-print-libgcc-file-name"],
                             capture_output=True, text=True, check=True).stdout.strip()

@@ -1,6 +1,7 @@
-"""The generated GAP SDK project itself, unmodified (main.c, the pmsis backend, XPULP=1), built
-with PulpOS v1 (tests/pulpos_gvsoc.py) and run on GVSoC gap8_revc: it prints every layer's
-cycles and a pose equal to the numpy simulator's on main.c's synthetic frame.
+"""The generated GAP SDK project itself, unmodified (main.c, the pmsis backend, XPULP=1, CRC=1),
+built with PulpOS v1 (tests/pulpos_gvsoc.py) and run on GVSoC gap8_revc: every layer's output
+has the CRC-32 of the numpy simulator's bytes for main.c's synthetic frame (the first layer that
+differs is named), and the printed pose is the simulator's.
 
 GVSoC comes from the gvsoc build (`make gvsoc`; `make test` exports D2D_GVSOC_RUN). Under
 CI=true a missing launcher, SDK or cross compiler is an error, not a skip.
@@ -10,6 +11,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -61,5 +63,12 @@ def test_fcnn_project_runs_through_pulpos_on_gvsoc(tmp_path):
     assert list(cycles) == [layer.name for layer in graph.layers], out
     assert all(int(c) > 0 for c in cycles.values())
     frame = ((np.arange(160 * 160) * 7) & 0xFF).astype(np.uint8).reshape(1, 160, 160, 1)  # main.c's frame
-    u, v, d, led = (int(x) for x in sim.simulate(graph, frame)["decode"][0])
+    want = sim.simulate(graph, frame)
+    crcs = dict(re.findall(r"^(\S+)\s+crc32 ([0-9a-f]{8})$", out, re.M))
+    assert list(crcs) == list(cycles), out
+    for layer in graph.layers:  # in order: the first mismatch is the first bad layer
+        info = graph.tensor(layer.output)
+        data = np.asarray(want[layer.output][0]).astype({"uint8": "<u1", "int8": "<i1", "int32": "<i4"}[info.dtype])
+        assert int(crcs[layer.name], 16) == zlib.crc32(data.tobytes()), f"first bad layer: {layer.name}\n{out}"
+    u, v, d, led = (int(x) for x in want["decode"][0])
     assert f"u {u}/256 px, v {v}/256 px, d {d} mm, led {led}/255" in out, out
