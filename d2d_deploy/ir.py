@@ -2,7 +2,7 @@
 
 The quantizer produces an IntGraph; the ONNX writer encodes it, the ONNX reader rebuilds
 it (bit-identical), the numpy simulator executes it, the planner tiles it and codegen emits
-C for it. The integer semantics are stated once, here (see also ../shared/DESIGN.md):
+C for it. The integer semantics are stated once, here (see also docs/DESIGN.md):
 
 Tensors (activations) are batch-1, layout HWC (channels innermost), dtype uint8 or int8,
 zero point 0; real value = q * scale. Linear outputs are 1x1xC tensors.
@@ -11,7 +11,8 @@ Requantization of an int32 accumulator `acc` for output channel c (conv, linear,
     t = kappa[c] * acc + lambda_[c]          (exact; the quantizer proved |t| < 2^31)
     y = clamp(t >> shift, out_lo, out_hi)    (arithmetic shift = floor division by 2^shift)
 lambda_ already contains the bias, folded BatchNorm and the rounding term 1 << (shift-1).
-ReLU is out_lo = 0; ReLU6 lowers out_hi. (out_lo, out_hi) lie within the output dtype.
+ReLU is out_lo = 0. (out_lo, out_hi) lie within the output dtype; the quantizer's ReLU6
+caps the calibrated range at 6 instead (6.0 is code 255), so its out_hi stays 255.
 
 Ops (Layer.op) and their accumulators:
   conv      acc[oh,ow,co] = sum_{i,j,ci} x[oh*sh+i-pt, ow*sw+j-pl, ci] * w[co,i,j,ci]
@@ -48,6 +49,9 @@ from typing import Any
 import numpy as np
 
 OPS = ("conv", "dwconv", "linear", "avgpool", "maxpool", "add", "decode")
+WINDOW_OPS = ("conv", "dwconv", "avgpool", "maxpool")  # a kh x kw window with stride and padding
+KAPPA_LAMBDA_OPS = ("conv", "dwconv", "linear", "avgpool")  # per-channel int32 kappa and lambda
+KAPPA_LAMBDA_BYTES_PER_CHANNEL = 8  # int32 kappa + int32 lambda
 DTYPE_RANGE = {"uint8": (0, 255), "int8": (-128, 127)}
 
 
@@ -140,14 +144,15 @@ def conv_out_size(n: int, k: int, s: int, p0: int, p1: int) -> int:
     return (n + p0 + p1 - k) // s + 1
 
 
+def weights_per_channel(op: str, kernel: tuple[int, int], in_shape: tuple[int, int, int]) -> int:
+    """int8 weights (so bytes) of one output channel, which are also the MACs of one output element:
+    conv kh*kw*C_in, dwconv kh*kw, linear H*W*C_in (in_shape HWC); 0 for the other ops."""
+    kh, kw = kernel
+    h, w, c = in_shape
+    return {"conv": kh * kw * c, "dwconv": kh * kw, "linear": h * w * c}.get(op, 0)
+
+
 def layer_macs(graph: IntGraph, layer: Layer) -> int:
     """Multiply-accumulates of one layer (pool/add: 0; decode: 0)."""
-    out = graph.out_shape(layer)
-    kh, kw = layer.kernel
-    if layer.op == "conv":
-        return int(np.prod(out)) * kh * kw * graph.in_shape(layer)[2]
-    if layer.op == "dwconv":
-        return int(np.prod(out)) * kh * kw
-    if layer.op == "linear":
-        return int(np.prod(graph.in_shape(layer))) * out[-1]
-    return 0
+    per_output = weights_per_channel(layer.op, layer.kernel, tuple(graph.in_shape(layer)))
+    return int(np.prod(graph.out_shape(layer))) * per_output if per_output else 0

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from d2d_deploy import testing
+import random_graphs as testing
 from d2d_deploy.codegen.emit import generate
 from d2d_deploy.codegen.layer_sources import layer_sources
 from d2d_deploy.codegen.project import write_project

@@ -23,9 +23,10 @@ from pathlib import Path
 
 import pytest
 
-from d2d_deploy import gap_sdk, testing
+import random_graphs as testing
+from d2d_deploy import gap_sdk
 from d2d_deploy.errors import BuildError
-from d2d_deploy.testing import GraphBuilder
+from random_graphs import GraphBuilder
 from test_codegen_support import make_project
 
 REPO = Path(__file__).resolve().parent.parent

@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from d2d_deploy import sim, testing
+import random_graphs as testing
+from d2d_deploy import sim
 from d2d_deploy.errors import BuildError
 from test_codegen_support import make_project
 
