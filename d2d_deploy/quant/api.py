@@ -27,6 +27,7 @@ from d2d_deploy.errors import CheckpointError, DataError, QuantizationError
 from d2d_deploy.ir import IntGraph
 from d2d_deploy.quant.calibrate import METHODS
 from d2d_deploy.quant.fakequant import QuantNet
+from d2d_deploy.quant.int_decode import DECODE_UNITS, HEAD_DECODE_RULE
 from d2d_deploy.quant.int_params import LayerProof
 
 DEFAULT_CALIB_FRAMES = 256
@@ -111,22 +112,27 @@ def fit_frames(images: np.ndarray, input_shape: tuple[int, int, int], source: st
     return np.ascontiguousarray(images[:, top:top + h, left:left + w])
 
 
-def calibration_frames(calib, input_shape, frames: int | None, seed: int) -> tuple[np.ndarray, str]:
-    """calib: 'random', a dataset path (the load_dataset hook), a dataset, or a uint8 array -> (frames [N,H,W,C], description)."""
+def calibration_frames(calib, input_shape, frames: int | None, seed: int,
+                       checkpoint: str | Path | None = None) -> tuple[np.ndarray, str]:
+    """calib: 'random', a dataset path or a dataset, or a uint8 array -> (frames [N,H,W,C], description).
+
+    From a dataset, the first frames the checkpoint was trained on (the training_frames hook:
+    never a validation frame).
+    """
+    n = DEFAULT_CALIB_FRAMES if frames is None else frames
     if isinstance(calib, str) and calib == "random":
-        n = DEFAULT_CALIB_FRAMES if frames is None else frames
         if n <= 0:
             raise DataError("the calibration set is empty (--calib-frames 0)")
         c, h, w = input_shape
         rng = np.random.default_rng(seed)
         return rng.integers(0, 256, (n, h, w, c), dtype=np.uint8), f"random uint8 frames (seed {seed})"
-    if isinstance(calib, (str, Path)):
-        load_dataset = plugins.hook("load_dataset", f"--calib {calib}")
-        ds = load_dataset(calib, max_frames=DEFAULT_CALIB_FRAMES if frames is None else frames)
-        images, source = ds.image, str(calib)
-    elif hasattr(calib, "image"):
-        images, source = calib.image, "calibration dataset"
-        images = images[: (DEFAULT_CALIB_FRAMES if frames is None else frames)]
+    if isinstance(calib, (str, Path)) or hasattr(calib, "image"):
+        name = str(calib) if isinstance(calib, (str, Path)) else "calibration dataset"
+        train, rule = plugins.hook("training_frames", f"--calib {name}")(calib, checkpoint)
+        if len(train) == 0:
+            raise DataError(f"dataset '{name}': no training frames to calibrate on ({rule})")
+        images = train.image[:n]
+        source = f"{name}: the first {len(images)} of its {len(train)} training frames ({rule})"
     else:
         images, source = np.asarray(calib), "calibration frames"
         images = images if frames is None else images[:frames]
@@ -160,9 +166,8 @@ def _meta(model: nn.Module, qnet: QuantNet, input_scale: float, method: str, n_f
         meta["input_crop"] = {"frame_hw": [frame, frame], "top": int(model.crop_top),
                               "left": (frame - qnet.input_shape[2]) // 2}
     if qnet.decode is not None:
-        meta["decode"] = {"u_q8_per_px": 256, "v_q8_per_px": 256, "d_unit_m": 0.001, "led_scale": 255,
-                          "d_max_m": float(qnet.decode["d_max"]), "cell_px": int(qnet.decode["cell_px"]),
-                          "outputs": ["u_q8", "v_q8", "d_mm", "led_u8"]}
+        meta["decode"] = {**DECODE_UNITS, "d_max_m": float(qnet.decode["d_max"]), "cell_px": int(qnet.decode["cell_px"]),
+                          "outputs": ["u_q8", "v_q8", "d_mm", "led_u8"], "how_to_decode": HEAD_DECODE_RULE}
     return meta
 
 
@@ -178,6 +183,7 @@ def quantize_model(model: nn.Module | str | Path, calib="random", *, input_shape
         raise QuantizationError(f"--method '{method}': one of {', '.join(METHODS)}")
     if not input_scale > 0:
         raise QuantizationError(f"--input-scale {input_scale}: must be > 0")
+    checkpoint = model if isinstance(model, (str, Path)) else None  # its training record picks the frames
     if isinstance(model, (str, Path)) or model is None:
         model = load_model(model, model_spec, arch)
     model = model.eval()
@@ -186,13 +192,14 @@ def quantize_model(model: nn.Module | str | Path, calib="random", *, input_shape
     calib_set: dict = {}  # read after capture, so an unsupported model is reported before a bad file
 
     def frames() -> np.ndarray:
-        calib_set["frames"], calib_set["source"] = calibration_frames(calib, shape, calib_frames, seed)
+        calib_set["frames"], calib_set["source"] = calibration_frames(calib, shape, calib_frames, seed, checkpoint)
         return calib_set["frames"]
 
     def meta(qnet: QuantNet) -> dict:
         return _meta(model, qnet, input_scale, method, len(calib_set["frames"]), calib_set["source"], qat_epochs, model_spec)
 
-    qat = (lambda qnet: _qat(qnet, qat_data, qat_epochs, qat_lr, qat_frames, seed, progress)) if qat_epochs > 0 else None
+    qat = (lambda qnet: _qat(qnet, qat_data, qat_epochs, qat_lr, qat_frames, seed, checkpoint, progress)) \
+        if qat_epochs > 0 else None
     art = front_end(model, shape, name, frames, input_scale, method, qat=qat, meta=meta, progress=progress)
     graph, qnet, stats, proofs, ptq_graph, history = art.graph, art.qnet, art.stats, art.proofs, art.ptq_graph, art.qat_history
     accuracy = None
@@ -204,14 +211,16 @@ def quantize_model(model: nn.Module | str | Path, calib="random", *, input_shape
     return QuantResult(graph, qnet, model, stats, proofs, report, art.ptq_proofs, art)
 
 
-def _qat(qnet: QuantNet, data, epochs: int, lr: float, frames: int | None, seed: int, progress: bool):
-    return plugins.hook("train_qat", "--qat-epochs")(qnet, data, epochs, lr, frames, seed, progress)
+def _qat(qnet: QuantNet, data, epochs: int, lr: float, frames: int | None, seed: int, checkpoint, progress: bool):
+    return plugins.hook("train_qat", "--qat-epochs")(qnet, data, epochs, lr, frames, seed, progress,
+                                                      checkpoint=checkpoint)
 
 
 def quantize(model_or_checkpoint_path, calib="random", **kwargs) -> IntGraph:
     """Quantize a model (nn.Module or d2d_deploy checkpoint path) -> IntGraph (.to_onnx(path)).
 
-    calib: 'random' (uniform uint8 frames), an .h5 dataset path, a D2DDataset or uint8 frames.
+    calib: 'random' (uniform uint8 frames), an .h5 dataset path or a dataset (the first frames the
+    checkpoint was trained on: the training_frames hook), or uint8 frames (used as given).
     kwargs: input_shape (C,H,W), method ('minmax'|'percentile'|'mse'), calib_frames,
     input_scale, qat_epochs + qat_data, seed, model_spec ('pkg.mod:factory'), arch,
     report (path of quant.json), progress.
