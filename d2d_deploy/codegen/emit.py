@@ -19,7 +19,7 @@ import jinja2
 import numpy as np
 
 import d2d_deploy
-from d2d_deploy import kernel_select
+from d2d_deploy import gap_sdk, kernel_select
 from d2d_deploy.codegen.gvsoc import gvsoc_context
 from d2d_deploy.runtime_build import BACKEND_DIRS, RUNTIME_DIR, RV32_MEMORY_FLAGS
 from d2d_deploy.codegen.layer_sources import LayerSource, c_ident, layer_sources
@@ -168,6 +168,15 @@ def _rv32_link_flags(ld_scripts: list[str]) -> str:
     return " ".join(RV32_MEMORY_FLAGS)
 
 
+def dma_max_outstanding(target: dict) -> int:
+    """The DMA's hardware transfer counters (dma.max_outstanding_transfers): the C loop's job
+    ring has that many entries, so it never has more transfers in flight (d2d_runtime.h)."""
+    n = target["dma"].get("max_outstanding_transfers")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise D2DError(f"target '{target.get('name')}': dma.max_outstanding_transfers must be an integer >= 1, got {n!r}")
+    return n
+
+
 def runtime_files() -> dict[str, bytes]:
     """gap8_runtime's sources, as runtime/<dir>/... (sorted, sources only)."""
     root = RUNTIME_DIR
@@ -214,17 +223,19 @@ def generate(graph: IntGraph, plan: NetworkPlan, model_name: str = "model.q.onnx
         "input_bytes": graph.tensor(graph.input).nbytes, "input_shape": graph.tensor(graph.input).shape,
         "frame_offsets": _frame_offsets(graph, plan), "arena_bytes": _arena_bytes(plan),
         "l1_bytes": max(s.l1.total for s in srcs),
-        "max_xfer_rows": max(max(r.xin.n_outer, r.xout.n_outer) for s in srcs for r in s.tiles),
+        "dma_max_outstanding": dma_max_outstanding(plan.target),
         "arrays": [a for s in srcs for _, a in sorted(consts[s.cid].items())],
         "decode": decode[-1] if decode else None, "n_cores": n_cores,
         "target": plan.target, "layer_files": [entry["file"] for entry in layers],
         "common_srcs": common_srcs, "backend_srcs": backend_srcs, "rv32_link_flags": _rv32_link_flags(ld_scripts),
         "app_name": "d2d_" + c_ident(graph.name),
+        "stacks_bytes": plan.target["l1"]["stacks_bytes"],
+        "gap_sdk": {"commit": gap_sdk.SDK_COMMIT, "configs": sorted(gap_sdk.CONFIGS)},
     }
     ctx["gvsoc"] = gvsoc_context(plan.target, ctx["arena_bytes"], sum(a.nbytes for a in ctx["arrays"]), ctx["input_bytes"])
     env = _env()
     files: dict[str, bytes] = {}
-    for name in ("network.h", "network.c", "d2d_config.h", "weights.h", "weights.c", "main.c", "verify_main.c",
+    for name in ("network.h", "network.c", "weights.h", "weights.c", "main.c", "verify_main.c",
                  "Makefile", "Makefile.host", "Makefile.rv32", "Makefile.gvsoc", "README.md"):
         files[name] = env.get_template(name + ".j2").render(ctx).encode()
     layer_template = env.get_template("layer.c.j2")
