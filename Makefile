@@ -58,11 +58,15 @@ host-test: setup
 	$(CLI) verify $(HT)/fcnn.q.onnx --build $(HT)/gap8 --backend host --inputs 32
 	$(CLI) verify $(HT)/fcnn.q.onnx --build $(HT)/gap8 --backend rv32 --inputs 2 --json $(HT)/verify_rv32.json
 
-# The L2 budget check CI enforces: the FCNN (random init) must fit the GAP8 preset.
+# The L2 budget check CI enforces: the FCNN (random init) must fit the GAP8 preset, first with the
+# plan's estimate of the code (the target's reserve), then with the rv32 build's measured image.
 budget: setup
 	mkdir -p build/budget
 	$(CLI) quantize --model d2d_deploy.models.fcnn:FCNN --calib random --calib-frames 8 --seed 0 --quiet --out build/budget/fcnn.q.onnx
 	$(CLI) report build/budget/fcnn.q.onnx --target gap8 --json build/budget/report.json
+	$(CLI) codegen build/budget/fcnn.q.onnx --target gap8 --out build/budget/gap8
+	$(MAKE) -s -C build/budget/gap8 -f Makefile.rv32
+	$(CLI) report build/budget/fcnn.q.onnx --target gap8 --build build/budget/gap8 --backend rv32 --json build/budget/report_measured.json
 
 clean:
 	rm -rf $(DEMO) build

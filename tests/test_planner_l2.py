@@ -43,7 +43,8 @@ def alive_bytes_by_layer(graph):
 
 def test_residual_network_buffers_never_overlap_while_alive():
     graph = residual_graph()
-    l2 = plan_l2(graph, load_target("gap8", {}))
+    target = load_target("gap8", {})
+    l2 = plan_l2(graph, target, plan_network(graph, target).layers)
     arena = [b for b in l2.buffers if b.kind != "weights"]
     assert_no_overlap(l2.buffers)
     by_name = {b.name: b for b in l2.buffers}
@@ -59,8 +60,9 @@ def test_residual_network_buffers_never_overlap_while_alive():
     live = alive_bytes_by_layer(graph)
     assert l2.live_bytes == live
     weights_bytes = sum(-(-b.size // 4) * 4 for b in weights)
-    assert l2.lower_bound == RESERVE + weights_bytes + max(live)
-    assert l2.used == RESERVE + l2.arena_bytes + l2.weights_bytes >= l2.lower_bound
+    assert l2.tables_bytes > 0  # measured against the rv32 ELF in test_l2_accounting.py
+    assert l2.lower_bound == RESERVE + weights_bytes + l2.tables_bytes + max(live)
+    assert l2.used == RESERVE + l2.arena_bytes + l2.weights_bytes + l2.tables_bytes >= l2.lower_bound
 
 
 def test_fcnn_l2_plan_and_overflow_error():
@@ -71,7 +73,7 @@ def test_fcnn_l2_plan_and_overflow_error():
     peak = 2 * 25600 + 204800 + 51200
     plan = plan_network(graph, load_target("gap8", {}))
     assert plan.l2_weights_bytes == weights
-    assert plan.l2_lower_bound == RESERVE + weights + peak
+    assert plan.l2_lower_bound == RESERVE + weights + plan.l2_tables_bytes + peak
     assert plan.l2_lower_bound <= plan.l2_used <= plan.l2_capacity
     assert plan.l2_used <= 1.05 * plan.l2_lower_bound
     assert plan.l2_peak_layer == "conv2"

@@ -20,6 +20,7 @@ import numpy as np
 
 import d2d_deploy
 from d2d_deploy import kernels
+from d2d_deploy.codegen import tile_table
 from d2d_deploy.codegen.layer_sources import LayerSource, c_ident, layer_sources
 from d2d_deploy.codegen.weights import ConstArray, c_literal, layer_constants
 from d2d_deploy.errors import D2DError
@@ -144,13 +145,14 @@ def _layer_context(graph: IntGraph, src: LayerSource, consts: dict[str, ConstArr
     l1["total"] = src.l1.total
     sym = {k: (consts[k].name if k in consts else "NULL") for k in ("weight", "kappa", "lambda", "lut")}
     in_ids = [tensor_index[name] for name in layer.inputs] + [tensor_index[layer.inputs[0]]] * (2 - len(layer.inputs))
+    shapes, entries = tile_table.compact(layer.name, src.tiles)
     return {
         "cid": src.cid, "name": layer.name.replace("*/", "* /"), "name_literal": c_string(layer.name), "op": layer.op,
         "in_shape": graph.in_shape(layer), "out_shape": graph.out_shape(layer),
         "kernel": layer.kernel if layer.op not in ("linear", "add") else (1, 1),
         "stride": layer.stride if layer.op not in ("linear", "add") else (1, 1),
         "pad": layer.pad, "macs": layer_macs(graph, layer),
-        "comment": [f" * {line}" if line else " *" for line in _plan_comment(src)], "tiles": src.tiles, "l1": l1, "buffers": src.plan.l1.buffers,
+        "comment": [f" * {line}" if line else " *" for line in _plan_comment(src)], "tiles": src.tiles, "shapes": shapes, "tile_entries": entries, "l1": l1, "buffers": src.plan.l1.buffers,
         "n_cores": 1 if layer.op == "decode" else n_cores, "n_inputs": len(layer.inputs),
         "in_ids": in_ids, "out_id": tensor_index[layer.output],
         "weight_sym": sym["weight"], "kappa_sym": sym["kappa"], "lambda_sym": sym["lambda"], "lut_sym": sym["lut"],

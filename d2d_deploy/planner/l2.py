@@ -1,20 +1,28 @@
-"""Static L2 plan: resident weights, two camera frame buffers and an activation arena.
+"""Static L2 plan: everything the program puts in L2, estimated from the plan.
+
+The program's L2 is the activation arena (allocated at run time) plus the program image: the
+resident weights, kappa/lambda and LUTs, the per-layer tile tables (codegen/tile_table.py:
+exact sizes from the plan's tiles), and the code with the runtime's data, stacks and libraries.
+Only the last is not known from the plan: it is the target's l2.code_reserve_bytes, an
+ESTIMATE until a build measures it (codegen/program_image.py; `report --build`).
 
 One address space, offsets from the start of the planned L2 region:
   [0, arena)            the activation arena: input_frame.0/.1 (the camera fills one while the
                         network reads the other: both live for the whole frame) and every other
                         activation tensor at a fixed offset;
   [arena, arena + W)    the weights, kappa/lambda and LUTs of every layer, resident.
-The code/runtime reserve (target l2.code_reserve_bytes) comes on top. A tensor lives from its
+The tile tables and the code reserve come on top. A tensor lives from its
 producer to its last consumer (network outputs to the end), so skip connections stay alive
 across the layers they jump. Offsets come from greedy-by-size placement: largest buffer first,
 each at the lowest offset free of every placed buffer whose lifetime intersects its own.
-Lower bound = code reserve + weights + max over layers of the bytes alive during that layer.
+Lower bound = code reserve + weights + tile tables + max over layers of the bytes alive during
+that layer.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from d2d_deploy.codegen.tile_table import count_shapes, table_bytes
 from d2d_deploy.errors import BudgetError
 from d2d_deploy.ir import IntGraph
 from d2d_deploy.planner.tiler import layer_geometry
@@ -32,6 +40,7 @@ class L2Plan:
     code_reserve: int
     weights_bytes: int
     arena_bytes: int
+    tables_bytes: int  # tile shapes + tiles + layer descriptors of every layer
     live_bytes: list[int]  # activation + input-frame bytes alive during each layer
     peak_layer: str
 
@@ -86,7 +95,12 @@ def place_greedy_by_size(buffers: list[L2Buffer], align: int) -> int:
     return max((_align(b.offset + b.size, align) for b in buffers), default=0)
 
 
-def plan_l2(graph: IntGraph, target: dict) -> L2Plan:
+def tables_bytes(layer_plans) -> int:
+    """Bytes of the C tile tables of every layer (exactly what codegen emits)."""
+    return sum(table_bytes(count_shapes(lp.tiles), len(lp.tiles)) for lp in layer_plans)
+
+
+def plan_l2(graph: IntGraph, target: dict, layer_plans) -> L2Plan:
     """Place every L2 buffer; a network over the target's L2 is a BudgetError naming the peak layer."""
     n_layers = len(graph.layers)
     align = target["l2"]["align_bytes"]
@@ -105,12 +119,13 @@ def plan_l2(graph: IntGraph, target: dict) -> L2Plan:
     peak = max(range(n_layers), key=live.__getitem__)
     reserve = target["l2"]["code_reserve_bytes"]
     capacity = target["l2"]["total_bytes"]
-    plan = L2Plan(arena + weights, capacity, reserve + arena_bytes + weights_bytes,
-                  reserve + weights_bytes + live[peak], reserve, weights_bytes, arena_bytes, live,
+    tables = tables_bytes(layer_plans)
+    plan = L2Plan(arena + weights, capacity, reserve + arena_bytes + weights_bytes + tables,
+                  reserve + weights_bytes + tables + live[peak], reserve, weights_bytes, arena_bytes, tables, live,
                   graph.layers[peak].name)
     if plan.used > capacity:
         raise BudgetError(
-            f"network needs {plan.used:,} B of L2 (code reserve {reserve:,} + weights {weights_bytes:,} + activation "
-            f"arena {arena_bytes:,}; peak at layer '{plan.peak_layer}' with {live[peak]:,} B of live activations and "
-            f"frames); capacity {capacity:,} B, {plan.used - capacity:,} B over")
+            f"network needs {plan.used:,} B of L2 (code reserve {reserve:,} (ESTIMATE) + weights {weights_bytes:,} + "
+            f"tile tables {tables:,} + activation arena {arena_bytes:,}; peak at layer '{plan.peak_layer}' with "
+            f"{live[peak]:,} B of live activations and frames); capacity {capacity:,} B, {plan.used - capacity:,} B over")
     return plan

@@ -102,7 +102,7 @@ def plan_layer(graph: IntGraph, layer: Layer, target: dict) -> LayerPlan:
 def plan_network(graph: IntGraph, target: dict) -> NetworkPlan:
     """Tile every layer and place L2; BudgetError if a layer misses L1 or the network misses L2."""
     layers = [plan_layer(graph, layer, target) for layer in graph.layers]
-    l2 = plan_l2(graph, target)
+    l2 = plan_l2(graph, target, layers)
     cycles = sum(lp.est["cycles"] for lp in layers)
     macs = sum(layer_macs(graph, layer) for layer in graph.layers)
     fps = {name: op["cluster_mhz"] * 1e6 / cycles for name, op in target["op_points"].items()}
@@ -110,7 +110,7 @@ def plan_network(graph: IntGraph, target: dict) -> NetworkPlan:
            "peak_pct": 100.0 * macs / cycles / cost.peak_macs_per_cycle(target),
            "fps": fps[target["op_point"]], "fps_by_op_point": fps}
     return NetworkPlan(target, layers, l2.buffers, l2.capacity, l2.used, l2.lower_bound, est, graph.name,
-                       l2.code_reserve, l2.weights_bytes, l2.arena_bytes, l2.peak_layer)
+                       l2.code_reserve, l2.weights_bytes, l2.arena_bytes, l2.peak_layer, l2.tables_bytes)
 
 
 def save_plan(plan: NetworkPlan, path: str | Path) -> None:

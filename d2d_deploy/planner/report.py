@@ -25,6 +25,10 @@ COLUMNS = [  # (key, header, format)
 ]
 
 
+L2_PARTS = (("activation_arena", "activation arena"), ("weights", "int8 weights"), ("kappa_lambda", "kappa/lambda"),
+            ("luts", "LUTs"), ("tile_tables", "tile tables"), ("code_and_runtime", "code and runtime"))
+
+
 def _hwc(shape) -> str:
     return "x".join(str(s) for s in shape)
 
@@ -34,8 +38,29 @@ def is_paper_fcnn(graph: IntGraph) -> bool:
     return graph.meta.get("arch") == "fcnn" or graph.name.lower() == "fcnn"
 
 
-def build_report(graph: IntGraph, plan: NetworkPlan, source: str | None = None) -> dict:
-    """Everything the renderings show, as plain JSON-able data (bytes in B, cycles in cluster cycles)."""
+def l2_breakdown(plan: NetworkPlan, weights_by_kind: dict[str, int], image: dict | None) -> dict:
+    """What the program puts in L2, by part (B). The code, runtime data, stacks and libraries are
+    the target's reserve (ESTIMATE) or, with a measured program image (codegen/program_image.py),
+    the image's bytes that are not weights or tile tables."""
+    consts = weights_by_kind.get("weight", 0) + weights_by_kind.get("kappa_lambda", 0) + weights_by_kind.get("lut", 0)
+    parts = {"activation_arena": plan.l2_arena_bytes, "weights": weights_by_kind.get("weight", 0),
+             "kappa_lambda": weights_by_kind.get("kappa_lambda", 0), "luts": weights_by_kind.get("lut", 0),
+             "tile_tables": plan.l2_tables_bytes}
+    if image is None:
+        code = plan.l2_code_reserve + plan.l2_weights_bytes - consts  # alignment padding of the arrays goes with it
+        how = "ESTIMATE: the target's l2.code_reserve_bytes (code, runtime data, stacks, libraries)"
+    else:
+        code = image["total"] - consts - plan.l2_tables_bytes
+        how = f"measured: {image['backend']} ELF {image['elf']} ({image['total']:,} B of L2 sections) minus the arrays above"
+    parts["code_and_runtime"] = code
+    return {"parts": parts, "code_and_runtime_source": how, "measured": image is not None,
+            "used": sum(parts.values()), "image": image}
+
+
+def build_report(graph: IntGraph, plan: NetworkPlan, source: str | None = None, image: dict | None = None) -> dict:
+    """Everything the renderings show, as plain JSON-able data (bytes in B, cycles in cluster cycles).
+    `image`: the measured program image of a build (codegen/program_image.measure), else the
+    code is the target's reserve (ESTIMATE)."""
     target = plan.target
     op = target["op_points"][target["op_point"]]
     weights_by_layer: dict[str, int] = {}
@@ -60,6 +85,8 @@ def build_report(graph: IntGraph, plan: NetworkPlan, source: str | None = None) 
             "est_peak_pct": lp.est["peak_pct"],
         })
     l1_peak = max(plan.layers, key=lambda lp: lp.l1.total)
+    l2 = l2_breakdown(plan, weights_by_kind, image)
+    lower_bound = plan.l2_lower_bound + l2["used"] - plan.l2_used  # the same non-arena part as `used`
     est = plan.est
     reference = None
     if is_paper_fcnn(graph):
@@ -75,10 +102,12 @@ def build_report(graph: IntGraph, plan: NetworkPlan, source: str | None = None) 
         "weights_bytes": plan.l2_weights_bytes, "weights": weights_by_kind,
         "l1": {"capacity": target["l1"]["tile_budget_bytes"], "total": target["l1"]["total_bytes"],
                "stacks": target["l1"]["stacks_bytes"], "used": l1_peak.l1.total, "peak_layer": l1_peak.name},
-        "l2": {"capacity": plan.l2_capacity, "used": plan.l2_used, "lower_bound": plan.l2_lower_bound,
-               "overhead_pct": 100.0 * (plan.l2_used - plan.l2_lower_bound) / plan.l2_lower_bound,
+        "l2": {"capacity": plan.l2_capacity, "used": l2["used"], "lower_bound": lower_bound,
+               "overhead_pct": 100.0 * (l2["used"] - lower_bound) / lower_bound,
                "code_reserve": plan.l2_code_reserve, "weights": plan.l2_weights_bytes, "arena": plan.l2_arena_bytes,
-               "peak_layer": plan.l2_peak_layer},
+               "tile_tables": plan.l2_tables_bytes, "peak_layer": plan.l2_peak_layer, "breakdown": l2["parts"],
+               "code_and_runtime_source": l2["code_and_runtime_source"], "measured": l2["measured"],
+               "image": l2["image"]},
         "est": {"label": cost.LABEL, "cycles_per_frame": est["cycles_per_frame"], "fps": est["fps"],
                 "fps_by_op_point": est["fps_by_op_point"], "mac_per_cycle": est["mac_per_cycle"],
                 "peak_mac_per_cycle": cost.peak_macs_per_cycle(target), "peak_pct": est["peak_pct"],
@@ -111,8 +140,8 @@ def summary_lines(data: dict) -> list[tuple[str, str]]:
                      f"peak layer {l1['peak_layer']} [L1 {l1['total']:,} B - core stacks {l1['stacks']:,} B]"),
         ("L2", f"{l2['used']:,} B used of {l2['capacity']:,} B ({_pct(l2['used'], l2['capacity'])}); lower bound "
                f"{l2['lower_bound']:,} B, overhead {l2['overhead_pct']:.1f} %"),
-        ("", f"code reserve {l2['code_reserve']:,} B + weights {l2['weights']:,} B + activation arena {l2['arena']:,} B "
-             f"(peak layer {l2['peak_layer']})"),
+        ("", " + ".join(f"{label} {l2['breakdown'][k]:,} B" for k, label in L2_PARTS) + f" (arena peak layer {l2['peak_layer']})"),
+        ("", f"code and runtime: {l2['code_and_runtime_source']}"),
         ("weights", f"{data['weights_bytes']:,} B ({weights_parts})"),
         ("MACs", f"{data['total_macs']:,} MAC"),
         ("est. cycles", f"{est['cycles_per_frame']:,} cycles/frame, {est['mac_per_cycle']:.2f} MAC/cycle "

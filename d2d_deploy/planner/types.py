@@ -33,7 +33,7 @@ activation arena [0, l2_arena_bytes) holds kind "input" (input_frame.0/.1, the c
 buffer; the graph's input tensor is whichever frame is current) and kind "activation" (every
 layer output, by tensor name); after it the resident weights, kind "weights", one buffer per
 array named "<layer>.weight" | ".kappa" | ".lambda" | ".kappa2" | ".lut" (codegen may emit
-these as const arrays instead). l2_used = code reserve + arena + weights.
+these as const arrays instead). l2_used = code reserve + arena + weights + tile tables.
 """
 from __future__ import annotations
 
@@ -96,7 +96,7 @@ class NetworkPlan:
     layers: list[LayerPlan]
     l2_buffers: list[L2Buffer]
     l2_capacity: int
-    l2_used: int  # bytes of the arena incl. code reserve
+    l2_used: int  # bytes: arena + weights + tile tables + code reserve (ESTIMATE)
     l2_lower_bound: int
     est: dict[str, Any] = field(default_factory=dict)
     graph: str = ""  # IntGraph.name the plan was made for
@@ -104,6 +104,7 @@ class NetworkPlan:
     l2_weights_bytes: int = 0
     l2_arena_bytes: int = 0  # activation arena incl. the two input frames
     l2_peak_layer: str = ""  # layer with the most live activation bytes
+    l2_tables_bytes: int = 0  # the C tile tables (codegen/tile_table.py)
 
     def layer(self, name: str) -> LayerPlan:
         return next(lp for lp in self.layers if lp.name == name)

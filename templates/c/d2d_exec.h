@@ -1,7 +1,7 @@
 /* d2d_exec.h -- the generic tile loop every generated layer runs (copied verbatim by codegen).
  *
- * A layer is data: a table of tiles (kernel geometry + DMA descriptors), its L1 layout, its
- * constants and the kernel wrapper to fork. All of it is computed by d2d_deploy/codegen in
+ * A layer is data: a table of tile shapes (kernel geometry + DMA descriptors), a table of
+ * tiles (L2 offsets, flags), its L1 layout, its constants and the kernel wrapper to fork. All of it is computed by d2d_deploy/codegen in
  * Python; this loop only follows it:
  *   load tile 0; for each tile i: prefetch tile i+1 (double-buffered), wait for tile i's
  *   loads, wait for the store that last used tile i's output slot, compute tile i on
@@ -17,24 +17,37 @@
 #include "d2d_kernels.h"
 #include "d2d_runtime.h"
 
-/* One L2<->L1 copy: n_outer 2D copies of `count` chunks of `chunk` bytes; chunk k of copy o
- * is at L2 byte l2_off + o*outer_stride + k*stride, in L1 at (o*count + k)*chunk. count == 1
- * is a 1D copy. */
+/* One L2<->L1 copy at an L2 byte offset given by the tile: n_outer 2D copies of `count` chunks
+ * of `chunk` bytes; chunk k of copy o is at L2 byte offset + o*outer_stride + k*stride, in L1
+ * at (o*count + k)*chunk. count == 1 is a 1D copy. */
 typedef struct d2d_xfer {
-    uint32_t l2_off, n_outer, outer_stride, count, chunk, stride;
+    uint32_t n_outer, outer_stride, count, chunk, stride;
 } d2d_xfer_t;
 
-typedef struct d2d_tile {
-    d2d_tile_geom_t g;     /* kernel geometry of this tile */
-    uint16_t c0;           /* first output channel (weights / kappa / lambda row) */
-    uint8_t in_slot;       /* L1 slot holding this tile's input */
-    uint8_t load_in;       /* 1: DMA the input into in_slot first */
-    uint8_t w_slot;        /* L1 slot holding this tile's weights + kappa/lambda (+ LUT) */
-    uint8_t load_params;   /* 1: DMA them into w_slot first */
-    uint8_t out_slot;      /* L1 slot of the output */
+/* What the tiles of one shape share (d2d_deploy/codegen/tile_table.py): a layer's interior
+ * tiles have one shape, its edge tiles a few more. */
+typedef struct d2d_tile_shape {
+    d2d_tile_geom_t g;     /* kernel geometry */
     d2d_xfer_t xin;        /* input (both inputs of an add: same geometry) */
     d2d_xfer_t xout;
+} d2d_tile_shape_t;
+
+/* One tile, 12 B. shape_flags: bits 0..11 the index into the layer's shapes; bit 12 in_slot
+ * (L1 slot holding the input), 13 load_in (DMA the input there first), 14 w_slot (slot of
+ * the weights + kappa/lambda (+ LUT)), 15 load_params (DMA them first). The output slot is
+ * the tile index modulo the layer's buffers. */
+typedef struct d2d_tile {
+    uint32_t xin_off;      /* L2 byte offset of the input copy in the input tensor(s) */
+    uint32_t xout_off;     /* L2 byte offset of the output copy in the output tensor */
+    uint16_t c0;           /* first output channel (weights / kappa / lambda row) */
+    uint16_t shape_flags;
 } d2d_tile_t;
+
+#define D2D_TILE_SHAPE(t) ((t)->shape_flags & 0x0FFFu)
+#define D2D_TILE_IN_SLOT(t) (((t)->shape_flags >> 12) & 1u)
+#define D2D_TILE_LOAD_IN(t) (((t)->shape_flags >> 13) & 1u)
+#define D2D_TILE_W_SLOT(t) (((t)->shape_flags >> 14) & 1u)
+#define D2D_TILE_LOAD_PARAMS(t) (((t)->shape_flags >> 15) & 1u)
 
 /* L1 byte offsets from the layer's L1 block, per slot; total = the block's bytes (the plan's
  * L1Usage incl. any kernel scratch, each buffer rounded up to 4 bytes). */
@@ -44,6 +57,7 @@ typedef struct d2d_l1_layout {
 
 typedef struct d2d_layer {
     const char *name;
+    const d2d_tile_shape_t *shapes;
     const d2d_tile_t *tiles;
     uint32_t n_tiles;
     uint8_t buffers;          /* 2: prefetch the next tile while computing (double buffering) */
@@ -65,7 +79,7 @@ typedef struct d2d_layer {
 /* What a kernel wrapper receives (same for every core of the fork). */
 typedef struct d2d_call {
     const d2d_layer_t *layer;
-    const d2d_tile_t *tile;
+    const d2d_tile_geom_t *g; /* the tile's kernel geometry */
     d2d_requant_t rq;
     const void *x0, *x1;
     const int8_t *w;

@@ -1,0 +1,79 @@
+"""The L2 figure of the report against a real build: the plan's estimate must cover every L2
+section of the linked rv32 ELF plus the heap-allocated activation arena, the measured report
+(`report --build`) must equal exactly that, and the tile-table bytes the plan counts must be
+the sizes the linker gave the tables' symbols. The FCNN at 2 KiB of L1 has ~2,600 tiles, so a
+plan that forgets the tables (or that keeps 76 B per tile) fails here.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+
+import pytest
+
+from d2d_deploy import testing
+from d2d_deploy.codegen import build as cbuild
+from d2d_deploy.codegen import program_image
+from d2d_deploy.planner.plan import plan_network
+from d2d_deploy.planner.report import build_report
+from d2d_deploy.targets import load_target
+from test_codegen_support import build_shared, make_project
+
+TOOLS = ("riscv64-unknown-elf-gcc", "riscv64-unknown-elf-readelf", "riscv64-unknown-elf-nm", "make")
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    missing = [t for t in TOOLS if shutil.which(t) is None]
+    if missing and os.environ.get("CI") == "true":
+        pytest.fail(f"CI: {missing} missing (make setup installs them)")
+    if missing:
+        pytest.skip(f"needs {missing}")
+    graph = testing.fcnn_like_graph(seed=1)
+    overrides = {"l1": "2k"}
+    project = make_project(tmp_path_factory.mktemp("l2acct") / "p", graph, overrides)
+    build_shared(project, "rv32")
+    return graph, plan_network(graph, load_target("gap8", overrides)), project
+
+
+def test_estimate_covers_the_elf_and_the_arena(built):
+    graph, plan, project = built
+    image = program_image.measure(project, "rv32")
+    assert {".text", ".bss", ".stack"} <= set(image["sections"])
+    estimate = build_report(graph, plan)["l2"]
+    assert not estimate["measured"] and "ESTIMATE" in estimate["code_and_runtime_source"]
+    assert estimate["used"] == plan.l2_used == sum(estimate["breakdown"].values())
+    assert estimate["used"] >= image["total"] + plan.l2_arena_bytes
+    measured = build_report(graph, plan, image=image)["l2"]
+    assert measured["used"] == image["total"] + plan.l2_arena_bytes == sum(measured["breakdown"].values())
+    assert measured["measured"] and measured["breakdown"]["code_and_runtime"] > 0
+
+
+def test_tile_tables_are_what_the_linker_placed(built):
+    _, plan, project = built
+    elf = project / cbuild.BUILD_DIRS["rv32"] / "prog.elf"
+    out = subprocess.run(["riscv64-unknown-elf-nm", "-S", str(elf)], capture_output=True, text=True, check=True).stdout
+    symbols = [line.split() for line in out.splitlines()]
+    tables = sum(int(s[1], 16) for s in symbols if len(s) == 4 and (s[3] in ("tiles", "shapes")
+                                                                    or s[3].startswith("d2d_layer_l")))
+    assert tables == plan.l2_tables_bytes
+    assert sum(len(lp.tiles) for lp in plan.layers) > 2000 and tables < 16 * sum(len(lp.tiles) for lp in plan.layers)
+
+
+def test_report_cli_measures_a_build_and_refuses_another_plan(built, tmp_path):
+    graph, plan, project = built
+    from click.testing import CliRunner
+
+    from d2d_deploy.cli import cli
+
+    graph.to_onnx(tmp_path / "m.q.onnx")
+    out = tmp_path / "r.json"
+    result = CliRunner().invoke(cli, ["report", str(tmp_path / "m.q.onnx"), "--l1", "2k", "--build", str(project),
+                                      "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    assert data["l2"]["measured"] and "measured: rv32 ELF" in result.output
+    other = CliRunner().invoke(cli, ["report", str(tmp_path / "m.q.onnx"), "--build", str(project)])
+    assert other.exit_code != 0 and "generated with another plan" in str(other.exception)
