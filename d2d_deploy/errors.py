@@ -29,6 +29,11 @@ class QuantizationError(D2DError):
     """Integer parameters cannot be derived (e.g. the int32 overflow bound cannot be met)."""
 
 
+class ModelError(D2DError):
+    """An integer model breaks the integer contract: its int32 bound fails (refused when read),
+    or the simulator sees an int32 overflow. A bad model, not a verification mismatch."""
+
+
 class OnnxFormatError(D2DError):
     """An ONNX file is corrupted or is not an integer graph written by d2d_deploy."""
 

@@ -16,18 +16,20 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from d2d_deploy.errors import DataError
+from d2d_deploy.errors import DataError, ModelError
 from d2d_deploy.ir import DTYPE_RANGE, IntGraph, Layer, conv_out_size
 
 INT32_LIMIT = 2**31  # every int32 intermediate must satisfy |v| < INT32_LIMIT
 
 
-class Int32OverflowError(AssertionError):
-    """An int32 intermediate of a layer would overflow on these inputs (the quantizer's bound failed)."""
+class Int32OverflowError(ModelError):
+    """An int32 intermediate of a layer would overflow on these inputs: the model breaks its int32
+    bound (a model error, exit 2; the reader refuses such models before they get here)."""
 
     def __init__(self, layer: str, quantity: str, max_abs: int):
         self.layer, self.quantity, self.max_abs = layer, quantity, max_abs
-        super().__init__(f"layer '{layer}': |{quantity}| reaches {max_abs} >= 2^31 (int32 overflow)")
+        super().__init__(f"layer '{layer}': |{quantity}| reaches {max_abs} >= 2^31 (int32 overflow): the model "
+                         f"breaks its int32 bound")
 
 
 def check_int32(layer: str, quantity: str, values: np.ndarray) -> None:

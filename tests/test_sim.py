@@ -9,7 +9,7 @@ import torch
 import torch.nn.functional as F
 
 from d2d_deploy import sim
-from d2d_deploy.errors import DataError
+from d2d_deploy.errors import DataError, ModelError
 from d2d_deploy.ir import IntGraph, Layer, TensorInfo
 from d2d_deploy.testing import KINDS, fcnn_like_graph, random_graph, test_images
 
@@ -39,7 +39,7 @@ def test_int32_limits_exactly():
         sim.requantize(np.array([2**30]), 2, 0, 0, 0, 255, layer="x")
     with pytest.raises(sim.Int32OverflowError, match="layer 'l3'.*kappa\\*acc \\+ lambda"):
         sim.requantize(np.array([2**30]), 1, 2**30, 0, 0, 255, layer="l3")
-    assert issubclass(sim.Int32OverflowError, AssertionError)
+    assert issubclass(sim.Int32OverflowError, ModelError) and sim.Int32OverflowError.exit_code == 2
 
 
 # ---------------------------------------------------------------------------------------------

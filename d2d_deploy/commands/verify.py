@@ -26,7 +26,6 @@ def verify(model: Path, backend: str, n_inputs: int, data: str | None, seed: int
     """Compare a backend with the numpy simulator on every layer, bit for bit."""
     from d2d_deploy.errors import VerificationError
     from d2d_deploy.onnx_io import read_onnx
-    from d2d_deploy.sim import Int32OverflowError
     from d2d_deploy.verify import get_backend, load_frames, run_verification
 
     graph = read_onnx(model)
@@ -35,10 +34,7 @@ def verify(model: Path, backend: str, n_inputs: int, data: str | None, seed: int
     source = data if data else f"uniform random uint8, seed {seed}"
     click.echo(f"verify {model}: backend {backend}, {n_inputs} frame(s) ({source})")
     options = {"onnx_path": str(model), "build": build_dir, "seed": seed}
-    try:
-        report = run_verification(graph, images, run_backend, options)
-    except Int32OverflowError as exc:  # the quantizer's int32 bound does not hold for these frames
-        raise VerificationError(f"simulator: {exc}") from None
+    report = run_verification(graph, images, run_backend, options)  # an int32 overflow is a ModelError (exit 2)
     for line in [*report.render(), *options.get("backend_report", [])]:
         click.echo(line)
     if json_path is not None:

@@ -4,7 +4,9 @@ The IntGraph is rebuilt from the metadata JSON (names, shapes, attrs, shift, cla
 and the parameter initializers (weights, kappa, lambda, LUTs). Then it is encoded again and
 the file must match that encoding node for node, initializer for initializer: so what
 onnxruntime executes from this file is exactly what the IntGraph (and hence codegen and the
-simulator) means. Every failure is an OnnxFormatError, one line naming the file.
+simulator) means. Every failure is an OnnxFormatError, one line naming the file. Last, the
+int32 proof is re-derived from the model's integers (d2d_deploy/proof.py): a model that breaks it is a
+ModelError naming layer, channel and bound.
 """
 from __future__ import annotations
 
@@ -14,10 +16,11 @@ import numpy as np
 import onnx
 from onnx import numpy_helper
 
-from d2d_deploy.errors import OnnxFormatError
+from d2d_deploy.errors import ModelError, OnnxFormatError
 from d2d_deploy.ir import IntGraph
 from d2d_deploy.onnx_io.metadata import GRAPH_KEY, VERSION_KEY, MetadataError, graph_from_json
 from d2d_deploy.onnx_io.params import layer_arrays
+from d2d_deploy.proof import proof_problem
 from d2d_deploy.onnx_io.validate import graph_problem
 from d2d_deploy.onnx_io.writer import INTEGER_OPS, build_model
 
@@ -125,4 +128,6 @@ def read_onnx(path) -> IntGraph:
         raise OnnxFormatError(f"{path}: inconsistent d2d_deploy metadata: {exc}") from None
     if difference := _encoding_difference(model, build_model(graph)):
         raise OnnxFormatError(f"{path}: inconsistent with its d2d_deploy metadata: {difference}")
+    if problem := proof_problem(graph):
+        raise ModelError(f"{path}: {problem}")
     return graph

@@ -3,8 +3,8 @@
 `graph_problem(graph)` returns the first inconsistency as one line (or None): unknown op,
 dangling tensor, shapes that do not follow from kernel/stride/pad, a parameter of the wrong
 shape or outside its integer range, a field an op does not use. The writer refuses such a
-graph; the reader reports it as inconsistent metadata. Values are not checked against the
-int32 bound here (that is data dependent: the simulator checks it on every run).
+graph; the reader reports it as inconsistent metadata. The int32 bound of the values is the
+reader's next check (d2d_deploy/proof.py).
 """
 from __future__ import annotations
 

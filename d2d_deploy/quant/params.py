@@ -6,7 +6,8 @@ channel c satisfies, exactly in integers,
     max|acc[c]| = A * sum|w_q[c]|   (conv, dwconv, linear; A = 255 for uint8 inputs, 128 for int8)
                 = A * kh * kw       (avgpool)
     and for add: |kappa| * A0 + |kappa2| * A1 + |lambda| < 2^31,
-with kappa, lambda from QLayer.int_params (the same code the fake-quant forward runs). The
+with kappa, lambda from QLayer.int_params (the same code the fake-quant forward runs); the bound
+itself is d2d_deploy/proof.py, which the ONNX reader re-derives on every model it reads. The
 bound of the worst channel and its margin (log2(2^31 / bound) bits) are recorded. If no shift
 fits, or a channel whose output can move by half an LSB gets kappa 0, it is a
 QuantizationError naming the layer.
@@ -20,9 +21,9 @@ import numpy as np
 import torch
 
 from d2d_deploy.errors import QuantizationError
+from d2d_deploy.proof import INT32_LIMIT, act_abs_max, int32_bound, max_abs_acc
 from d2d_deploy.quant.fakequant import QLayer, QuantNet, weight_scale
 
-INT32_LIMIT = 2**31
 MAX_SHIFT = 30
 
 
@@ -47,7 +48,7 @@ class LayerProof:
 
 
 def _input_abs_max(qnet: QuantNet, name: str) -> int:
-    return 255 if qnet.unsigned[name] else 128
+    return act_abs_max(qnet.unsigned[name])
 
 
 def _multiplier(q: QLayer) -> np.ndarray:
@@ -66,22 +67,8 @@ def _candidate(q: QLayer, shift: int, in_max: list[int]):
     if any(np.abs(v).max() >= INT32_LIMIT for v in p.values()):
         return None
     kappa = p["kappa"].astype(np.int64)
-    lam = p["lambda_"].astype(np.int64)
-    w_q = p.get("w_q")
-    if q.op == "add":
-        kappa2 = p["kappa2"].astype(np.int64)
-        max_acc = np.array(in_max, dtype=np.int64)
-        bound = np.abs(kappa) * max_acc[0] + np.abs(kappa2) * max_acc[1] + np.abs(lam)
-        return p, max_acc, bound
-    if q.op == "avgpool":
-        kh, kw = q.attrs["kernel"]
-        max_acc = np.full(q.out_channels, in_max[0] * kh * kw, dtype=np.int64)
-    else:
-        max_acc = in_max[0] * np.abs(w_q.astype(np.int64)).reshape(len(kappa), -1).sum(axis=1)
-    # float pre-check: products far beyond 2^31 could overflow int64 on the exact path
-    if float((np.abs(kappa).astype(np.float64) * max_acc).max()) >= 2.0 * INT32_LIMIT:
-        return None
-    return p, max_acc, np.abs(kappa) * max_acc + np.abs(lam)
+    max_acc = max_abs_acc(q.op, in_max, len(kappa), p.get("w_q"), tuple(q.attrs.get("kernel", (1, 1))))
+    return p, max_acc, int32_bound(kappa, p["lambda_"].astype(np.int64), max_acc, p.get("kappa2"))
 
 
 def derive_layer(qnet: QuantNet, q: QLayer) -> LayerProof:
