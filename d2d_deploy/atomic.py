@@ -4,7 +4,9 @@ nothing), never a half-written one. The file gets the mode a plain open() would 
 
 `atomic_path` hands out the temporary path for libraries that write files themselves (h5py,
 torch.save, matplotlib); `write_bytes_atomic`, `write_text_atomic`, `write_json_atomic` write
-content directly. Creating the target's directory is up to the caller.
+content directly. Creating the target's directory is up to the caller. `check_writable` is
+called by the commands before their work starts, so an unwritable output is one error line
+up front, not a traceback after a training run.
 """
 from __future__ import annotations
 
@@ -14,6 +16,8 @@ import secrets
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterator
+
+from d2d_deploy.errors import D2DError
 
 _NAME_ATTEMPTS = 100
 
@@ -59,3 +63,25 @@ def write_text_atomic(path: str | Path, text: str) -> None:
 def write_json_atomic(path: str | Path, obj, *, default: Callable | None = None, allow_nan: bool = True) -> None:
     """obj as indented JSON plus a final newline; `default` and `allow_nan` as in json.dumps."""
     write_text_atomic(path, json.dumps(obj, indent=2, default=default, allow_nan=allow_nan) + "\n")
+
+
+def check_writable(path: str | Path, flag: str, kind: str = "file") -> None:
+    """D2DError (one line naming the flag and the directory) unless `path` can be written:
+    kind "file" (written beside itself), "dir" (a directory written into; created if missing)
+    or "project" (a directory replaced as a whole from a sibling). Probes by creating and
+    removing a hidden file where the write will happen (the nearest existing directory), so
+    read-only file systems and permissions count as they will for the real write."""
+    path = Path(path)
+    if kind == "file" and path.is_dir():
+        raise D2DError(f"{flag} '{path}': is a directory, expected a file")
+    if kind != "file" and path.exists() and not path.is_dir():
+        raise D2DError(f"{flag} '{path}': exists and is not a directory")
+    where = path if kind == "dir" else path.parent
+    while not where.exists() and where != where.parent:
+        where = where.parent
+    if not where.is_dir():
+        raise D2DError(f"{flag} '{path}': '{where}' is not a directory")
+    try:
+        _create_beside(where / ".d2d_write_probe").unlink()
+    except OSError as exc:
+        raise D2DError(f"{flag} '{path}': cannot write in '{where}' ({exc.strerror or type(exc).__name__})") from None

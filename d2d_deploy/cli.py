@@ -1,7 +1,8 @@
 """The `d2d-deploy` command line: one short driver; each command lives in d2d_deploy/commands/.
 
 Commands are imported only when invoked, so `d2d-deploy report` does not pay for torch.
-User errors (D2DError) print as one line `error: ...` and exit 2; a verification mismatch
+User errors (D2DError) and flag errors (click's usage errors) print as one line `error: ...`
+and exit 2; a verification mismatch
 (VerificationError) prints its report line and exits 1. No tracebacks for either.
 """
 from __future__ import annotations
@@ -39,8 +40,12 @@ def main() -> None:
         cli.main(standalone_mode=False)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
-    except click.ClickException as exc:  # bad flag / bad value: the user's error, exit 2
-        exc.show()
+    except click.ClickException as exc:  # bad flag / bad value: the user's error, one line, exit 2
+        ctx = getattr(exc, "ctx", None)
+        where = f"{ctx.command_path}: " if ctx is not None else ""
+        hint = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+        message = " ".join(exc.format_message().split())
+        click.echo(f"error: {where}{message}{hint}", err=True)
         sys.exit(2)
     except click.exceptions.Abort:
         click.echo("aborted", err=True)

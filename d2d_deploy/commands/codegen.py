@@ -11,6 +11,7 @@ from pathlib import Path
 
 import click
 
+from d2d_deploy.atomic import check_writable
 from d2d_deploy.targets import target_from_options, target_options
 
 PLANNING_OPTIONS = ("l1", "l2", "cores", "op_point")
@@ -33,6 +34,7 @@ def codegen(model: str, out_dir: Path, plan_path: str | None, **target_kwargs) -
     if plan_path and (any(target_kwargs[k] is not None for k in PLANNING_OPTIONS) or target_kwargs["no_double_buffer"]):
         raise click.UsageError("--l1/--l2/--cores/--op-point/--no-double-buffer apply when planning; "
                                "with --plan the plan's own target is used")
+    check_writable(out_dir, "--out", "project")
     graph = read_onnx(model)
     if plan_path:
         plan = load_plan(plan_path)

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import click
 
+from d2d_deploy.atomic import check_writable
 from d2d_deploy.evaluate import evaluate_checkpoint, render_table, write_json
 from d2d_deploy.plots import write_plots
 
@@ -21,6 +22,9 @@ from d2d_deploy.plots import write_plots
 @click.option("--batch", type=click.IntRange(min=1), default=256, show_default=True)
 def evaluate(checkpoint, data_path, split, max_frames, json_path, plots_dir, batch) -> None:
     """Evaluate a checkpoint: R2/Pearson of u, v, d, image-space error vs the dummy, LED AUC."""
+    for flag, path, kind in (("--json", json_path, "file"), ("--plots", plots_dir, "dir")):
+        if path is not None:
+            check_writable(path, flag, kind)
     report, pred, gt = evaluate_checkpoint(checkpoint, data_path, split=split, max_frames=max_frames, batch=batch)
     if plots_dir is not None:
         report["plots"] = [str(p) for p in write_plots(pred, gt, report["metrics"], plots_dir,

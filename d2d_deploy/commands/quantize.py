@@ -13,7 +13,7 @@ from pathlib import Path
 
 import click
 
-from d2d_deploy.atomic import atomic_path, write_json_atomic
+from d2d_deploy.atomic import atomic_path, check_writable, write_json_atomic
 from d2d_deploy.errors import QuantizationError
 
 
@@ -66,6 +66,8 @@ def quantize(checkpoint, model_spec, arch, input_shape, calib, calib_frames, met
     for flag, path in (("--out", out), ("--report", report_path)):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise QuantizationError(f"{flag} '{path}': directory '{Path(path).parent}' does not exist")
+        if path is not None:
+            check_writable(path, flag)
     result = quantize_model(checkpoint, calib, input_shape=shape, method=method, calib_frames=calib_frames,
                             input_scale=input_scale, qat_epochs=qat_epochs, qat_data=qat_data, qat_lr=qat_lr,
                             qat_frames=qat_frames, seed=seed, model_spec=model_spec, arch=arch,

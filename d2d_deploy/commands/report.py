@@ -10,7 +10,7 @@ import json
 
 import click
 
-from d2d_deploy.atomic import write_text_atomic
+from d2d_deploy.atomic import check_writable, write_text_atomic
 from d2d_deploy.targets import target_from_options, target_options
 
 _FILE = click.Path(dir_okay=False, writable=True)
@@ -35,6 +35,10 @@ def report(model: str, json_path, csv_path, md_path, plan_path, plots_dir, build
     from d2d_deploy.planner.report import build_report, render_csv, render_markdown, render_text, write_plots
 
     target = target_from_options(target_kwargs)
+    for flag, path, kind in (("--json", json_path, "file"), ("--csv", csv_path, "file"), ("--md", md_path, "file"),
+                             ("--plan", plan_path, "file"), ("--plots", plots_dir, "dir")):
+        if path is not None:
+            check_writable(path, flag, kind)
     graph = read_onnx(model)
     plan = plan_network(graph, target)
     image = measured_image(graph, plan, build_dir, backend) if build_dir else None

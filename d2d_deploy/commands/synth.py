@@ -12,6 +12,7 @@ from pathlib import Path
 
 import click
 
+from d2d_deploy.atomic import check_writable
 from d2d_deploy.data import SPLIT_NAMES, assign_split, render_frames, save_dataset
 from d2d_deploy.data.drone import led_side_in_view
 
@@ -46,6 +47,7 @@ def synth(n_frames: int, seed: int, out: Path, val_frac: float, test_frac: float
             raise click.BadParameter(f"{frac}: must be in [0, 1]", param_hint=name)
     if val_frac + test_frac > 1.0:
         raise click.BadParameter(f"val {val_frac} + test {test_frac} > 1", param_hint="--val-frac/--test-frac")
+    check_writable(out, "--out")
     start = time.perf_counter()
     ds = render_frames(n_frames, seed)
     seconds = time.perf_counter() - start

@@ -12,11 +12,11 @@ from pathlib import Path
 import click
 import torch
 
-from d2d_deploy.atomic import atomic_path
+from d2d_deploy.atomic import atomic_path, check_writable
 from d2d_deploy.data import load_dataset
 from d2d_deploy.errors import DataError
 from d2d_deploy.evaluate import to_jsonable
-from d2d_deploy.models import ARCHS, load_checkpoint, save_checkpoint
+from d2d_deploy.models import ARCHS, build_model, load_checkpoint, save_checkpoint
 from d2d_deploy.train import Augment, split_train_val, train_model
 
 
@@ -48,6 +48,9 @@ def train(arch, data_path, epochs, out_path, batch, lr, seed, max_frames, val_fr
     """Train a model; prints the loss (and validation metrics) per epoch."""
     if width is not None and (arch != "fcnn" or init_path is not None):
         raise click.UsageError("--width applies to a new --arch fcnn model only")
+    check_writable(out_path, "--out")
+    if width is not None:
+        build_model(arch, {"width": width})  # validates --width before the data is read
     model = load_checkpoint(init_path, expect_arch=arch).train() if init_path is not None else None
     ds = load_dataset(data_path, max_frames=max_frames)
     train_ds, val_ds = split_train_val(ds, val_frac, seed)

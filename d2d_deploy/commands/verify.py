@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from d2d_deploy.atomic import write_json_atomic
+from d2d_deploy.atomic import check_writable, write_json_atomic
 
 
 @click.command()
@@ -28,6 +28,8 @@ def verify(model: Path, backend: str, n_inputs: int, data: str | None, seed: int
     from d2d_deploy.onnx_io import read_onnx
     from d2d_deploy.verify import get_backend, load_frames, run_verification
 
+    if json_path is not None:
+        check_writable(json_path, "--json")
     graph = read_onnx(model)
     run_backend = get_backend(backend)
     images = load_frames(graph, n_inputs, data=data, seed=seed)

@@ -87,6 +87,10 @@ def _to_canonical(source: str, name: str, values: np.ndarray) -> np.ndarray:
         bad = np.flatnonzero((values.reshape(len(values), -1) < lo).any(1) | (values.reshape(len(values), -1) > hi).any(1))
         if bad.size:
             raise DataError(f"dataset '{source}': field '{name}' holds values outside {lo}..{hi} (first at row {bad[0]})")
+    if values.dtype.kind == "f" and values.size:
+        bad = np.flatnonzero(~np.isfinite(values.reshape(len(values), -1)).all(1))
+        if bad.size:
+            raise DataError(f"dataset '{source}': field '{name}' holds NaN or Inf ({bad.size} row(s), first at row {bad[0]})")
     return np.ascontiguousarray(values, dtype=want)
 
 

@@ -10,10 +10,16 @@ turns them into P = sigmoid, D = sigmoid * d_max, L = sigmoid and the paper's es
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
+
+from d2d_deploy.errors import D2DError
+
+WIDTH_RANGE = (1 / 16, 32.0)  # 8 x width >= 0.5 (one channel) .. 32 x width = 1,024 channels
+INPUT_SIZE_RANGE = (8, 2048)  # pixels, a multiple of 8 (three stride-2 convs)
 
 
 @dataclass
@@ -21,6 +27,20 @@ class FCNNConfig:
     width: float = 1.0  # channel multiplier applied to 8, 8, 16, 32, 32
     input_size: int = 160  # square grayscale input, multiple of 8
     d_max: float = 5.0  # metres; depth map = sigmoid * d_max
+
+    def __post_init__(self):
+        lo, hi = WIDTH_RANGE
+        if isinstance(self.width, bool) or not isinstance(self.width, (int, float)) or not math.isfinite(self.width) \
+                or not lo <= self.width <= hi:
+            raise D2DError(f"FCNN width {self.width!r} (--width): must be a number in [{lo}, {hi:g}] "
+                           f"(the channel multiplier of 8, 8, 16, 32, 32)")
+        lo, hi = INPUT_SIZE_RANGE
+        if isinstance(self.input_size, bool) or not isinstance(self.input_size, int) or not lo <= self.input_size <= hi \
+                or self.input_size % 8:
+            raise D2DError(f"FCNN input size {self.input_size!r} (--input-size): must be a multiple of 8 in "
+                           f"[{lo}, {hi}] pixels")
+        if not (isinstance(self.d_max, (int, float)) and math.isfinite(self.d_max) and self.d_max > 0):
+            raise D2DError(f"FCNN d_max {self.d_max!r}: must be a positive number of metres")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -46,11 +46,13 @@ def _too_big(layer: Layer, sizes: tuple, terms: dict, buffers, scratch_c, l1_tot
     t = {k: v[i] for k, v in terms.items()}
     shape = "x".join(str(s.ravel()[i[axis]]) for axis, s in enumerate(sizes))
     times = " x2 for double buffering," if buffers[i] == 2 else ""
-    return BudgetError(
+    err = BudgetError(
         f"layer '{layer.name}' needs >= {_kib(l1_total[i])} KiB ({int(l1_total[i]):,} B) of L1 with its smallest tile "
         f"{shape} (input {_kib(t['in_bytes'])} + output {_kib(t['out_bytes'])} + weights {_kib(t['weight_bytes'])} + "
         f"kappa/lambda {_kib(t['kappa_lambda_bytes'])} KiB,{times} + scratch {_kib(scratch_c[i])} KiB); "
         f"budget {_kib(budget)} KiB ({budget:,} B)")
+    err.l1_needed = int(l1_total[i])
+    return err
 
 
 def plan_layer(graph: IntGraph, layer: Layer, target: dict) -> LayerPlan:
@@ -100,8 +102,21 @@ def plan_layer(graph: IntGraph, layer: Layer, target: dict) -> LayerPlan:
 
 
 def plan_network(graph: IntGraph, target: dict) -> NetworkPlan:
-    """Tile every layer and place L2; BudgetError if a layer misses L1 or the network misses L2."""
-    layers = [plan_layer(graph, layer, target) for layer in graph.layers]
+    """Tile every layer and place L2; BudgetError if a layer misses L1 (naming the budget the
+    whole network needs, so one retry suffices) or the network misses L2."""
+    layers, short = [], []
+    for layer in graph.layers:
+        try:
+            layers.append(plan_layer(graph, layer, target))
+        except BudgetError as exc:
+            if not hasattr(exc, "l1_needed"):
+                raise
+            short.append(exc)
+    if short:
+        worst = max(short, key=lambda e: e.l1_needed)
+        raise BudgetError(f"L1 tile budget {target['l1']['tile_budget_bytes']:,} B is too small for {len(short)} of "
+                          f"{len(graph.layers)} layers; the whole network needs >= {worst.l1_needed:,} B (--l1 "
+                          f"{worst.l1_needed}): {worst}")
     l2 = plan_l2(graph, target, layers)
     cycles = sum(lp.est["cycles"] for lp in layers)
     macs = sum(layer_macs(graph, layer) for layer in graph.layers)

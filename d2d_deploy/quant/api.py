@@ -23,6 +23,7 @@ from d2d_deploy.errors import CheckpointError, DataError, QuantizationError
 from d2d_deploy.ir import IntGraph
 from d2d_deploy.quant.calibrate import METHODS, calibrate
 from d2d_deploy.quant.capture import capture
+from d2d_deploy.quant.support import check_finite
 from d2d_deploy.quant.fakequant import QuantNet
 from d2d_deploy.quant.lower import to_intgraph
 from d2d_deploy.quant.params import LayerProof, derive_params
@@ -183,6 +184,10 @@ def quantize_model(model: nn.Module | str | Path, calib="random", *, input_shape
     model = model.eval()
     shape = _input_shape(model, input_shape)
     name = name or getattr(model, "arch", None) or type(model).__name__
+    check_finite(model, name)
+    if eval_data is not None and getattr(model, "decode_spec", None) is None:
+        raise QuantizationError(f"--eval-data: the float vs int8 accuracy table is defined for the FCNN (a model with "
+                                f"a decode_spec); model '{name}' has none")
     graph_f = capture(model, shape, name)
     qnet = QuantNet(graph_f, model)
     frames, source = calibration_frames(calib, shape, calib_frames, seed)

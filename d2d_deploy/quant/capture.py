@@ -7,6 +7,7 @@ else is an UnsupportedError naming the layer, the op and why.
 """
 from __future__ import annotations
 
+import inspect
 import operator
 from dataclasses import dataclass, field
 
@@ -162,8 +163,32 @@ class _Capture:
             self.vals[node] = _Val(val.tensor, None, "done", val.flat)
         elif act == "relu" and self.tensors[val.tensor].unsigned:
             self.vals[node] = val  # ReLU of a tensor that is already >= 0: the identity
+        elif val.layer is not None and val.layer.op == "maxpool" and len(src.users) == 1:
+            self._clamp_before_maxpool(src, val.layer, name, act, kind)
+            self.vals[node] = _Val(val.tensor, None, "done", val.flat)
         else:
             raise unsupported(name, kind, RULES["act_position"])
+
+    def _clamp_before_maxpool(self, pool_node, pool: FLayer, name: str, act: str, kind: str) -> None:
+        """act(maxpool(y)) == maxpool(act(y)) (a clamp is monotone; padding never wins a max), so
+        the clamp fuses into y's producer, if the maxpool is y's only reader."""
+        tensor = pool.inputs[0]
+        producer = next((layer for layer in self.layers if layer.output == tensor), None)
+        n = pool_node.args[0]
+        while isinstance(n, torch.fx.Node) and isinstance(self.vals.get(n), _Val) and self.vals[n].tensor == tensor:
+            if len(n.users) != 1:
+                producer = None  # y has another reader: clamping it would change that reader's input
+                break
+            n = n.args[0] if n.args else None
+        if producer is None:
+            raise unsupported(name, kind, RULES["act_position"])
+        if act == "relu6":
+            producer.act, producer.cap = "relu6", 6.0 if producer.cap is None else min(producer.cap, 6.0)
+        elif producer.act == "none":
+            producer.act = "relu"
+        producer.kind += f"+{kind}"
+        self.tensors[tensor].unsigned = True
+        self.tensors[pool.output].unsigned = True
 
     def pool(self, node, name: str, op: str, kind: str, kernel, stride, padding) -> None:
         x = self._tensor_val(node, node.args[0], kind)
@@ -325,12 +350,35 @@ class _Capture:
         return FloatGraph(self.name, self.input_shape, self.tensors, self.layers, outputs)
 
 
+def check_runs(model: nn.Module, input_shape: tuple[int, int, int], name: str) -> None:
+    """Before tracing: the forward takes one image and runs on a [2, C, H, W] batch (else the
+    error states the rule and torch's reason, not a torch.fx traceback)."""
+    try:
+        params = inspect.signature(model.forward).parameters.values()
+    except (TypeError, ValueError):
+        params = []
+    needed = [p.name for p in params if p.default is inspect.Parameter.empty
+              and p.kind in (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+    if len(needed) != 1:
+        raise UnsupportedError(f"model '{name}': forward takes {len(needed)} required input(s) "
+                               f"({', '.join(needed) or 'none'}): {RULES['inputs']}")
+    try:
+        with torch.no_grad():
+            model(torch.zeros(2, *input_shape))
+    except Exception as exc:  # the model's own error: its first line says why
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        c, h, w = input_shape
+        raise QuantizationError(f"model '{name}' cannot run on input {c},{h},{w} (C,H,W): {RULES['input_shape']}; "
+                                f"torch says: {first}") from None
+
+
 def capture(model: nn.Module, input_shape: tuple[int, int, int], name: str = "model") -> FloatGraph:
     """Trace `model` (eval mode) for inputs [N, C, H, W] and return its FloatGraph.
 
     A model with a `decode_spec` (the FCNN) gets its head marked for the integer decode.
     """
     model = model.eval()
+    check_runs(model, input_shape, name)
     try:
         gm = torch.fx.symbolic_trace(model)
     except Exception as exc:  # TraceError, or any error raised while tracing

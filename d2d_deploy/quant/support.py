@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
+import torch
 from torch import nn
 
 from d2d_deploy.errors import UnsupportedError
@@ -124,13 +125,16 @@ RULES: dict[str, str] = {
              "not supported; the forward must be one fixed sequence of tensor ops)",
     "bn_position": "BatchNorm2d must directly follow a Conv2d and be its only consumer (it is folded into the conv)",
     "act_position": "ReLU/ReLU6 must directly follow a Conv2d, BatchNorm2d, Linear, add or pooling layer and be "
-                    "its only consumer (it is fused into that layer's clamp)",
+                    "its only consumer (it is fused into that layer's clamp; after a MaxPool2d it moves before the "
+                    "max, into the clamp of the layer feeding the pool, which the pool must be the only reader of)",
     "flat_consumer": "a flattened tensor may only feed a Linear",
     "linear_input": "Linear must consume a flattened tensor (use nn.Flatten or torch.flatten(x, 1) first)",
     "add_operands": "add needs two tensors of the same shape (no constants, no broadcasting, alpha 1)",
     "view": "view/reshape/flatten is only supported as a flatten to (N, C*H*W)",
     "mean": "mean is only supported over the spatial dims (2, 3) (global average pool)",
     "inputs": "the model must take exactly one image tensor as input",
+    "input_shape": "the model must run on a 1 x C x H x W image of the --input-shape C,H,W it is quantized for",
+    "finite": "every parameter and buffer (weights, biases, BatchNorm statistics) must be finite (no NaN or Inf)",
     "params": "parameters and buffers may only be used inside the supported modules",
     "outputs": "the model must return a tensor or a tuple/list of tensors",
 }
@@ -144,6 +148,16 @@ FUNCTION_FORMS = ("F.relu, torch.relu, F.relu6, operator.add / torch.add, torch.
 _MODULE_KEYS = ((nn.Conv2d, "Conv2d"), (nn.BatchNorm2d, "BatchNorm2d"), (nn.ReLU6, "ReLU6"), (nn.ReLU, "ReLU"),
                 (nn.MaxPool2d, "MaxPool2d"), (nn.AvgPool2d, "AvgPool2d"), (nn.AdaptiveAvgPool2d, "AdaptiveAvgPool2d"),
                 (nn.Flatten, "Flatten"), (nn.Linear, "Linear"), (nn.modules.dropout._DropoutNd, "Dropout"), (nn.Identity, "Dropout"))
+
+
+def check_finite(model: nn.Module, name: str) -> None:
+    """Every floating parameter and buffer finite; else UnsupportedError naming the tensor."""
+    for tensor_name, t in [*model.named_parameters(), *model.named_buffers()]:
+        if t.is_floating_point():
+            bad = ~torch.isfinite(t.detach())
+            if bad.any():
+                raise UnsupportedError(f"model '{name}': tensor '{tensor_name}' holds {int(bad.sum())} NaN/Inf "
+                                       f"value(s) of {t.numel()}: {RULES['finite']}")
 
 
 def unsupported(name: str, kind: str, why: str) -> UnsupportedError:
