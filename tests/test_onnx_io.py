@@ -287,8 +287,7 @@ def test_changed_weight_is_read_as_the_new_weight(written, tmp_path):
 
 def test_quantizer_test_networks_round_trip_and_match_onnxruntime(tmp_path):
     """Integration with the quantizer (H3): its graphs of the test-network zoo, rung 3 on each."""
-    testnets = pytest.importorskip("d2d_deploy.testnets")
-    from d2d_deploy import quantize
+    from d2d_deploy import quantize, testnets
     from d2d_deploy.verify import run_onnxruntime
 
     for name, (factory, shape) in testnets.TEST_NETWORKS.items():

@@ -95,7 +95,7 @@ def test_report_cli_over_budget_exits_2_and_writes_nothing(monkeypatch, capsys, 
     assert code == 2 and err.startswith("error: network needs") and "B over" in err and err.count("\n") == 1
     assert list(tmp_path.iterdir()) == []
     code, text, err = run_cli(monkeypatch, capsys, "report", str(fcnn_onnx), "--l1", "1k")
-    assert code == 2 and "error: layer '" in err and "of L1" in err
+    assert code == 2 and err.startswith("error: L1 tile budget 1,024 B is too small") and "layer '" in err and "of L1" in err
 
 
 def test_report_path_does_not_import_torch():

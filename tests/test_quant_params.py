@@ -168,3 +168,38 @@ def test_all_zero_channel_gets_kappa_zero_without_limiting_the_shift():
     qnet = _qnet(OneConv(conv), (1, 6, 6), {"input": 1 / 255, "conv": 0.01})
     p = derive_params(qnet)["conv"]
     assert p.kappa[1] == 0 and p.kappa[0] > 0 and p.bound[1] == abs(p.lambda_[1])
+
+
+def test_precision_gate_names_the_channel_and_quant_json_shows_the_margins():
+    """A channel whose multiplier rounds to kappa 1 (37.5 % error) fails the gate; quant.json
+    carries every channel's bits and the margin over the gate."""
+    from d2d_deploy.errors import QuantizationError
+    from d2d_deploy.quant.params import MIN_MULTIPLIER_BITS, LayerProof, _check_precision
+
+    def proof(kappa, mult, max_acc):
+        return LayerProof(10, np.array(kappa, np.int64), None, np.zeros(len(kappa), np.int64), None,
+                          np.array(max_acc, np.int64), np.zeros(len(kappa), np.int64), np.array(mult) / 1024)
+
+    _check_precision("ok", proof([1000, 64], [1000.2, 64.3], [10_000, 10_000]))  # 1 part in 128: 7 bits
+    _check_precision("tiny", proof([1000, 1], [1000.2, 1.6], [10_000, 100]))  # 1.6/1024 * 100 < 1 LSB: exempt
+    with pytest.raises(QuantizationError, match=r"layer 'conv': channel 1: multiplier .* 1 / 2\^10 "
+                                                r"\(relative error 37\.5 %, 1\.4 bits < the 5 required\)"):
+        _check_precision("conv", proof([1000, 1], [1000.2, 1.6], [10_000, 10_000]))
+    assert MIN_MULTIPLIER_BITS == 5
+
+
+def test_quant_json_has_multiplier_margins():
+    from d2d_deploy import testnets
+    from d2d_deploy.quant.api import quantize_model
+
+    factory, shape = testnets.TEST_NETWORKS["odd_plain"]
+    result = quantize_model(factory(seed=0), "random", input_shape=shape, calib_frames=4, progress=False)
+    for entry in result.report["layers"]:
+        if "shift" not in entry:
+            continue
+        proof = result.proofs[entry["name"]]
+        bits = -np.log2(np.abs(proof.kappas / 2.0**proof.shift - proof.multiplier) / np.abs(proof.multiplier))
+        assert entry["multiplier_bits_min"] == pytest.approx(bits[proof.multiplier_matters].min())
+        assert entry["multiplier_margin_bits"] == pytest.approx(entry["multiplier_bits_min"] - 5) and \
+            entry["multiplier_margin_bits"] > 0
+        assert len(entry["multiplier_bits_per_channel"]) == len(proof.kappas)

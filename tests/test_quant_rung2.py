@@ -5,18 +5,14 @@ The fake-quant network runs in float64, where every intermediate is an integer b
 it must agree with the simulator on every element (the brief asks for <= 1 LSB and >= 99 %
 identical; exact equality is asserted, and the looser numbers too, so a failure says how far).
 """
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
 
 from d2d_deploy import sim
-from d2d_deploy.models import FCNN, decode_maps, load_checkpoint
+from d2d_deploy.models import FCNN, decode_maps
 from d2d_deploy.quant import quantize_model
 from d2d_deploy.testnets import TEST_NETWORKS
-
-TRAINED = Path(__file__).resolve().parents[1] / "bench" / "out" / "fcnn.pt"
 
 
 def adversarial(h: int, w: int, c: int) -> np.ndarray:
@@ -147,12 +143,18 @@ def test_other_calibration_methods_stay_exact(method):
     _compare(sim.simulate(result.graph, frames), result.qnet.run_int(frames))
 
 
-@pytest.mark.skipif(not TRAINED.exists(), reason="no trained checkpoint at bench/out/fcnn.pt")
 def test_trained_fcnn_fake_quant_equals_the_simulator():
+    """Trained weights (not random init), in CI: a small FCNN trained here for 3 epochs on 96
+    rendered frames, so its BN statistics and weight spreads are those of training."""
     from d2d_deploy.data import render_frames
+    from d2d_deploy.train import train_model
 
-    frames = render_frames(64, seed=8, progress=False).image
-    result = quantize_model(load_checkpoint(TRAINED), frames[:32], progress=False)
-    batch = np.concatenate([frames[..., None], adversarial(160, 160, 1)])
+    ds = render_frames(128, seed=8, progress=False)
+    model, history = train_model("fcnn", ds.subset(np.arange(96)), 3, lr=1e-2, batch=16, seed=0,
+                                 config={"width": 0.5}, threads=1, progress=False)
+    assert history[-1]["loss"] < history[0]["loss"]  # it learned: the weights are trained ones
+    frames = ds.image[96:]
+    result = quantize_model(model, frames[:16], progress=False)
+    batch = np.concatenate([frames[16:, ..., None], adversarial(160, 160, 1)])
     _compare(sim.simulate(result.graph, batch), result.qnet.run_int(batch))
     _check_bounds(result, adversarial(160, 160, 1))

@@ -163,7 +163,6 @@ def test_center_crop_offsets():
 
 def test_frames_from_a_dataset_are_centre_cropped(tmp_path, monkeypatch, capsys):
     """Frontnet-style 96x160 input from 160x160 frames: rows 32..127."""
-    pytest.importorskip("d2d_deploy.data")
     images = np.random.default_rng(0).integers(0, 256, (4, 160, 160)).astype(np.uint8)
     data = tmp_path / "test.h5"
     write_dataset(data, images)
@@ -192,10 +191,10 @@ def test_console_script_end_to_end(small_fcnn):
     assert "decode: Errors: 0 out of 8" in result.stdout
 
 
-def test_cli_reports_an_int32_overflow_as_a_verification_failure(tmp_path, monkeypatch, capsys):
+def test_cli_refuses_a_model_that_can_overflow_int32_as_a_model_error(tmp_path, monkeypatch, capsys):
     graph = random_graph("conv3x3_s1", 0)
     graph.layer("conv1").kappa = np.full(5, 2**31 - 1, np.int32)
     path = tmp_path / "overflow.onnx"
     write_onnx(graph, path)
     code, _, err = run_cli(monkeypatch, capsys, *["verify", str(path), "--inputs", "1"])
-    assert code == 1 and err.strip().startswith("MISMATCH: simulator: layer 'conv1': |kappa*acc| reaches")
+    assert code == 2 and err.strip().startswith(f"error: {path}: layer 'conv1': channel 0: |kappa| * max|acc|")

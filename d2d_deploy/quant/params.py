@@ -10,7 +10,8 @@ with kappa, lambda from QLayer.int_params (the same code the fake-quant forward 
 itself is d2d_deploy/proof.py, which the ONNX reader re-derives on every model it reads. The
 bound of the worst channel and its margin (log2(2^31 / bound) bits) are recorded. If no shift
 fits, or a channel whose output can move by half an LSB gets kappa 0, it is a
-QuantizationError naming the layer.
+QuantizationError naming the layer. So is a channel whose output can move by an LSB and whose
+multiplier kappa / 2^shift is off by more than 2^-MIN_MULTIPLIER_BITS (the precision gate).
 """
 from __future__ import annotations
 
@@ -25,6 +26,9 @@ from d2d_deploy.proof import INT32_LIMIT, act_abs_max, int32_bound, max_abs_acc
 from d2d_deploy.quant.fakequant import QLayer, QuantNet, weight_scale
 
 MAX_SHIFT = 30
+# Precision gate: every channel whose output can move by >= 1 LSB (|M| * max|acc| >= 1) must carry
+# its multiplier M as kappa / 2^shift to within 2^-MIN_MULTIPLIER_BITS relative error (kappa >= 16).
+MIN_MULTIPLIER_BITS = 5
 
 
 @dataclass
@@ -45,6 +49,29 @@ class LayerProof:
     @property
     def margin_bits(self) -> float:
         return math.log2(INT32_LIMIT / max(self.worst_bound, 1))
+
+    @property
+    def kappas(self) -> np.ndarray:
+        """The multipliers' integers, aligned with `multiplier` (add: kappa, kappa2)."""
+        return self.kappa if self.kappa2 is None else np.concatenate([self.kappa, self.kappa2])
+
+    @property
+    def multiplier_rel_error(self) -> np.ndarray:
+        """|kappa / 2^shift - M| / |M| per channel (add: per input); 0 where M = 0."""
+        m = np.asarray(self.multiplier, np.float64)
+        err = np.abs(self.kappas / 2.0**self.shift - m)
+        return np.divide(err, np.abs(m), out=np.zeros_like(m), where=m != 0)
+
+    @property
+    def multiplier_matters(self) -> np.ndarray:
+        """Channels (add: inputs) whose output can move by at least one LSB: |M| * max|acc| >= 1."""
+        return np.abs(np.asarray(self.multiplier, np.float64)) * self.max_abs_acc >= 1
+
+    @property
+    def multiplier_bits(self) -> np.ndarray:
+        """-log2 of the relative error per channel (inf when exact)."""
+        with np.errstate(divide="ignore"):
+            return -np.log2(self.multiplier_rel_error)
 
 
 def _input_abs_max(qnet: QuantNet, name: str) -> int:
@@ -95,9 +122,24 @@ def derive_layer(qnet: QuantNet, q: QLayer) -> LayerProof:
     elif (p["kappa"] == 0).any() or (p["kappa2"] == 0).any():
         raise QuantizationError(f"layer '{q.name}': an input's multiplier rounds to 0 at shift {shift}")
     w_q = p.get("w_q")
-    return LayerProof(shift, p["kappa"].astype(np.int64), p["kappa2"].astype(np.int64) if "kappa2" in p else None,
-                      p["lambda_"].astype(np.int64), None if w_q is None else w_q.astype(np.int8),
-                      max_acc, bound.astype(np.int64), mult)
+    proof = LayerProof(shift, p["kappa"].astype(np.int64), p["kappa2"].astype(np.int64) if "kappa2" in p else None,
+                       p["lambda_"].astype(np.int64), None if w_q is None else w_q.astype(np.int8),
+                       max_acc, bound.astype(np.int64), mult)
+    _check_precision(q.name, proof)
+    return proof
+
+
+def _check_precision(name: str, proof: LayerProof) -> None:
+    """The precision gate (MIN_MULTIPLIER_BITS), on the channels whose output can move by an LSB."""
+    bits = np.where(proof.multiplier_matters, proof.multiplier_bits, np.inf)
+    c = int(np.argmin(bits))
+    if bits[c] < MIN_MULTIPLIER_BITS:
+        what = ("input 1" if c else "input 0") if proof.kappa2 is not None else f"channel {c}"
+        raise QuantizationError(
+            f"layer '{name}': {what}: multiplier {proof.multiplier[c]:.4g} is carried as kappa / 2^shift = "
+            f"{int(proof.kappas[c])} / 2^{proof.shift} (relative error {100 * proof.multiplier_rel_error[c]:.1f} %, "
+            f"{bits[c]:.1f} bits < the {MIN_MULTIPLIER_BITS} required): the layer's int32 bound limits its shift to "
+            f"{proof.shift}; this channel's weight scale is far below the layer's largest")
 
 
 def derive_params(qnet: QuantNet) -> dict[str, LayerProof]:

@@ -1,4 +1,5 @@
-"""quant.json: per layer the scales, shift, kappa/lambda ranges, int32 bound and margin; the
+"""quant.json: per layer the scales, shift, kappa/lambda ranges, int32 bound and margin, the
+multiplier precision per channel (bits, and the margin over the gate of quant/params.py); the
 calibration; the QAT history and the accuracy table when computed. Data first, then text.
 """
 from __future__ import annotations
@@ -9,7 +10,7 @@ import numpy as np
 
 from d2d_deploy.ir import IntGraph
 from d2d_deploy.quant.fakequant import QuantNet, weight_scale
-from d2d_deploy.quant.params import INT32_LIMIT, LayerProof
+from d2d_deploy.quant.params import INT32_LIMIT, MIN_MULTIPLIER_BITS, LayerProof
 
 
 def _layer_entry(graph: IntGraph, q, stats: dict, proof: LayerProof | None) -> dict:
@@ -28,16 +29,18 @@ def _layer_entry(graph: IntGraph, q, stats: dict, proof: LayerProof | None) -> d
         s_w = weight_scale(w).numpy()
         entry["weight_range"] = [float(w.min()), float(w.max())]
         entry["weight_scale_range"] = [float(s_w.min()), float(s_w.max())]
-    kappa_all = proof.kappa if proof.kappa2 is None else np.concatenate([proof.kappa, proof.kappa2])
-    mult = np.asarray(proof.multiplier, np.float64)
-    exact = kappa_all / 2.0**proof.shift
-    nz = mult != 0
-    rel = float(np.max(np.abs(exact[nz] - mult[nz]) / np.abs(mult[nz]))) if nz.any() else 0.0
+    kappa_all = proof.kappas
+    rel = float(proof.multiplier_rel_error.max())
+    bits = np.where(proof.multiplier_matters, proof.multiplier_bits, np.inf)
     entry.update({
         "shift": proof.shift,
         "kappa_range": [int(kappa_all.min()), int(kappa_all.max())],
         "lambda_range": [int(proof.lambda_.min()), int(proof.lambda_.max())],
         "kappa_rel_error_max": rel,
+        "multiplier_bits_per_channel": [None if not np.isfinite(b) else round(float(b), 2) for b in bits],
+        "multiplier_bits_min": None if not np.isfinite(bits.min()) else float(bits.min()),
+        "multiplier_bits_required": MIN_MULTIPLIER_BITS,
+        "multiplier_margin_bits": None if not np.isfinite(bits.min()) else float(bits.min()) - MIN_MULTIPLIER_BITS,
         "max_abs_acc_max": int(proof.max_abs_acc.max()),
         "int32_bound": proof.worst_bound, "int32_bound_per_channel": [int(b) for b in proof.bound],
         "int32_margin_bits": proof.margin_bits, "int32_margin_ratio": INT32_LIMIT / max(proof.worst_bound, 1),
