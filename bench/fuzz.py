@@ -7,7 +7,8 @@ convs; BatchNorm2d with random statistics; ReLU / ReLU6 / none; MaxPool2d and Av
 followed by an activation; residual blocks conv-BN(-ReLU)-conv-BN + skip (+ ReLU)), then a
 head: a 1x1 conv, a Flatten + Linear (+ ReLU + Linear), or a global average pool + Linear.
 Each goes through: quantize (random calibration) -> integer ONNX, read back, onnxruntime vs
-the simulator -> plan (a quarter with a small forced L1 budget) -> codegen -> host C (gcc
+the simulator -> plan (a quarter with a forced L1 budget between the network's minimum and
+1.5 times it, so many tiles) -> codegen -> host C (gcc
 ASan+UBSan) vs the simulator on every layer; one in eight also on RV32 under QEMU. Frames:
 all-zero, all-255, a checkerboard and uniform random ones.
 
@@ -42,7 +43,7 @@ from d2d_deploy import quantize  # noqa: E402
 from d2d_deploy.codegen import build as cbuild  # noqa: E402
 from d2d_deploy.codegen.emit import generate  # noqa: E402
 from d2d_deploy.codegen.project import write_project  # noqa: E402
-from d2d_deploy.errors import BuildError, D2DError, VerificationError  # noqa: E402
+from d2d_deploy.errors import BudgetError, BuildError, D2DError, VerificationError  # noqa: E402
 from d2d_deploy.onnx_io import read_onnx  # noqa: E402
 from d2d_deploy.planner.plan import plan_network  # noqa: E402
 from d2d_deploy.sim import Int32OverflowError  # noqa: E402
@@ -165,10 +166,9 @@ def build_network(seed: int) -> tuple[nn.Module, tuple[int, int, int], dict]:
 def run_one(seed: int, work: Path, rv32_every: int = 8, verbose: bool = False) -> dict:
     """Every rung for the network of `seed`: {"seed", "class", "stage", "message", ...}."""
     rng = random.Random(seed * 7919 + 1)
-    small_l1 = rng.random() < 0.25
-    overrides = {"l1": rng.randint(1200, 12000)} if small_l1 else {}
+    small_l1 = rng.random() < 0.25  # then an L1 budget between the network's minimum and 1.5x it
     backends = ["host"] + (["rv32"] if seed % rv32_every == 0 else [])
-    result = {"seed": seed, "l1": overrides.get("l1"), "backends": backends}
+    result = {"seed": seed, "l1": None, "backends": backends}
     stage = "build_network"
     t0 = time.time()
     try:
@@ -185,6 +185,13 @@ def run_one(seed: int, work: Path, rv32_every: int = 8, verbose: bool = False) -
         if not rep.ok:
             raise VerificationError(f"onnx: {rep.mismatch_line()}")
         stage = "plan"
+        overrides = {}
+        if small_l1:
+            try:
+                plan_network(graph, load_target("gap8", {"l1": 64}))
+            except BudgetError as exc:
+                if hasattr(exc, "l1_needed"):
+                    overrides["l1"] = result["l1"] = int(exc.l1_needed * rng.uniform(1.0, 1.5))
         plan = plan_network(graph, load_target("gap8", overrides))
         result["tiles"] = sum(len(lp.tiles) for lp in plan.layers)
         stage = "codegen"

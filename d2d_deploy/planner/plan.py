@@ -114,9 +114,11 @@ def plan_network(graph: IntGraph, target: dict) -> NetworkPlan:
             short.append(exc)
     if short:
         worst = max(short, key=lambda e: e.l1_needed)
-        raise BudgetError(f"L1 tile budget {target['l1']['tile_budget_bytes']:,} B is too small for {len(short)} of "
+        err = BudgetError(f"L1 tile budget {target['l1']['tile_budget_bytes']:,} B is too small for {len(short)} of "
                           f"{len(graph.layers)} layers; the whole network needs >= {worst.l1_needed:,} B (--l1 "
                           f"{worst.l1_needed}): {worst}")
+        err.l1_needed = worst.l1_needed
+        raise err
     l2 = plan_l2(graph, target, layers)
     cycles = sum(lp.est["cycles"] for lp in layers)
     macs = sum(layer_macs(graph, layer) for layer in graph.layers)
