@@ -155,7 +155,8 @@ def test_cli_errors_exit_2_with_one_line_and_write_nothing(workdir, fcnn_onnx):
     out = workdir / "too_small"
     proc = _cli("codegen", str(fcnn_onnx), "--out", str(out), "--l1", "512")
     assert proc.returncode == 2 and not out.exists()
-    assert proc.stderr.startswith("error: ") and "conv" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert proc.stderr.startswith("error: L1 tile budget 512 B is too small") and "layer '" in proc.stderr \
+        and len(proc.stderr.strip().splitlines()) == 1
     assert not [p for p in workdir.iterdir() if p.name.startswith(".too_small")]
     proc = _cli("verify", str(fcnn_onnx), "--backend", "host", "--inputs", "1")
     assert proc.returncode == 2 and "need --build DIR" in proc.stderr

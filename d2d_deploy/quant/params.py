@@ -1,17 +1,13 @@
 """Integer parameters and the int32 overflow proof, per layer.
 
 For each requantizing layer, the largest shift s (<= MAX_SHIFT) is chosen for which every
-channel c satisfies, exactly in integers,
-    |kappa[c]| * max|acc[c]| + |lambda[c]| < 2^31,
-    max|acc[c]| = A * sum|w_q[c]|   (conv, dwconv, linear; A = 255 for uint8 inputs, 128 for int8)
-                = A * kh * kw       (avgpool)
-    and for add: |kappa| * A0 + |kappa2| * A1 + |lambda| < 2^31,
-with kappa, lambda from QLayer.int_params (the same code the fake-quant forward runs); the bound
-itself is d2d_deploy/proof.py, which the ONNX reader re-derives on every model it reads. The
-bound of the worst channel and its margin (log2(2^31 / bound) bits) are recorded. If no shift
-fits, or a channel whose output can move by half an LSB gets kappa 0, it is a
-QuantizationError naming the layer. So is a channel whose output can move by an LSB and whose
-multiplier kappa / 2^shift is off by more than 2^-MIN_MULTIPLIER_BITS (the precision gate).
+channel meets the int32 bound of d2d_deploy/proof.py (|kappa| * max|acc| + |lambda| < 2^31,
+exactly in integers; the ONNX reader re-derives it on every model it reads), with kappa,
+lambda from QLayer.int_params (the same code the fake-quant forward runs). The bound of the
+worst channel and its margin (log2(2^31 / bound) bits) are recorded. If no shift fits, or a
+channel whose output can move by half an LSB gets kappa 0, it is a QuantizationError naming
+the layer. So is a channel whose output can move by an LSB and whose multiplier
+kappa / 2^shift is off by more than 2^-MIN_MULTIPLIER_BITS (the precision gate).
 """
 from __future__ import annotations
 
