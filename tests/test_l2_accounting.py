@@ -77,3 +77,21 @@ def test_report_cli_measures_a_build_and_refuses_another_plan(built, tmp_path):
     assert data["l2"]["measured"] and "measured: rv32 ELF" in result.output
     other = CliRunner().invoke(cli, ["report", str(tmp_path / "m.q.onnx"), "--build", str(project)])
     assert other.exit_code != 0 and "generated with another plan" in str(other.exception)
+
+
+@pytest.mark.parametrize("kind", testing.KINDS)
+def test_plan_counts_the_shapes_codegen_emits(kind):
+    """The planner's table bytes (count_shapes on the plan's Tiles) equal what codegen's compact
+    table holds (shapes found from the expanded, checked TileRows), at a budget giving many tiles."""
+    from d2d_deploy.codegen import tile_table
+    from d2d_deploy.codegen.layer_sources import layer_sources
+
+    graph = testing.random_graph(kind, seed=2)
+    for overrides in ({}, {"l1": "3k", "double_buffer": False}):
+        plan = plan_network(graph, load_target("gap8", overrides))
+        emitted = 0
+        for src in layer_sources(graph, plan):
+            shapes, entries = tile_table.compact(src.layer.name, src.tiles, src.plan.l1.buffers)
+            assert len(entries) == len(src.tiles) and len(shapes) == tile_table.count_shapes(src.plan.tiles)
+            emitted += tile_table.table_bytes(len(shapes), len(entries))
+        assert emitted == plan.l2_tables_bytes

@@ -145,7 +145,7 @@ def _layer_context(graph: IntGraph, src: LayerSource, consts: dict[str, ConstArr
     l1["total"] = src.l1.total
     sym = {k: (consts[k].name if k in consts else "NULL") for k in ("weight", "kappa", "lambda", "lut")}
     in_ids = [tensor_index[name] for name in layer.inputs] + [tensor_index[layer.inputs[0]]] * (2 - len(layer.inputs))
-    shapes, entries = tile_table.compact(layer.name, src.tiles)
+    shapes, entries = tile_table.compact(layer.name, src.tiles, src.plan.l1.buffers)
     return {
         "cid": src.cid, "name": layer.name.replace("*/", "* /"), "name_literal": c_string(layer.name), "op": layer.op,
         "in_shape": graph.in_shape(layer), "out_shape": graph.out_shape(layer),

@@ -49,11 +49,14 @@ def _copy_shape(x) -> tuple[int, int, int, int, int]:
     return (x.n_outer, x.outer_stride, x.count, x.chunk, x.stride)
 
 
-def compact(layer_name: str, rows) -> tuple[list[TileShape], list[TileEntry]]:
+def compact(layer_name: str, rows, buffers: int) -> tuple[list[TileShape], list[TileEntry]]:
     """(distinct shapes in first-use order, one entry per tile) of a layer's TileRows."""
     index: dict[TileShape, int] = {}
     entries = []
-    for row in rows:
+    for i, row in enumerate(rows):
+        if row.out_slot != i % buffers:  # the C derives the output slot; the rows must agree
+            raise D2DError(f"plan: layer '{layer_name}': tile {i} writes output slot {row.out_slot}, the C tile "
+                           f"loop uses {i % buffers}")
         shape = TileShape(row.in_dims, row.out_dims, row.pad, _copy_shape(row.xin), _copy_shape(row.xout))
         k = index.setdefault(shape, len(index))
         flags = row.in_slot | row.load_in << 1 | row.w_slot << 2 | row.load_params << 3
