@@ -16,9 +16,9 @@ import torch
 from torch import nn
 
 from d2d_deploy import quantize, sim
-from d2d_deploy.data import load_dataset, render_frames, save_dataset
+from d2d_drone.data import load_dataset, render_frames, save_dataset
 from d2d_deploy.errors import DataError, UnsupportedError
-from d2d_deploy.models import FCNN, save_checkpoint
+from d2d_drone.models import FCNN, save_checkpoint
 from d2d_deploy.quant.capture import capture
 from cli_runner import run_cli
 
@@ -188,7 +188,7 @@ def test_usage_errors_are_one_error_line(monkeypatch, capsys, args):
 
 
 def test_l1_too_small_names_the_whole_networks_minimum(tmp_path, monkeypatch, capsys):
-    from d2d_deploy import testing
+    import random_graphs as testing
 
     graph = testing.fcnn_like_graph(seed=0)
     graph.to_onnx(tmp_path / "m.q.onnx")

@@ -13,12 +13,12 @@ import subprocess
 
 import pytest
 
-from d2d_deploy import testing
 from d2d_deploy.codegen import build as cbuild
 from d2d_deploy.codegen import program_image
 from d2d_deploy.planner.plan import plan_network
 from d2d_deploy.planner.report import build_report
 from d2d_deploy.targets import load_target
+import random_graphs as testing
 from test_codegen_support import build_shared, make_project
 
 TOOLS = ("riscv64-unknown-elf-gcc", "riscv64-unknown-elf-readelf", "riscv64-unknown-elf-nm", "make")

@@ -7,10 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from d2d_deploy import sim, testing
+from d2d_deploy import sim
 from d2d_deploy.errors import ModelError
 from d2d_deploy.onnx_io import read_onnx
 from d2d_deploy.proof import proof_problem
+import random_graphs as testing
 from cli_runner import run_cli
 
 
@@ -58,7 +59,7 @@ def test_a_simulator_overflow_is_a_model_error_exit_2(monkeypatch, capsys, tmp_p
     def overflowing(graph, images):
         raise sim.Int32OverflowError("conv3", "kappa*acc", 2**31)
 
-    monkeypatch.setattr("d2d_deploy.verify.simulate", overflowing)
+    monkeypatch.setattr("d2d_deploy.verify.ladder.simulate", overflowing)
     code, out, err = run_cli(monkeypatch, capsys, "verify", tmp_path / "ok.q.onnx", "--inputs", "1")
     assert code == 2 and "MISMATCH" not in err
     assert err.strip().splitlines()[-1].startswith("error: layer 'conv3': |kappa*acc| reaches 2147483648")

@@ -13,7 +13,7 @@ from d2d_deploy.errors import QuantizationError
 from d2d_deploy.quant.capture import capture
 from d2d_deploy.quant.fakequant import QuantNet
 from d2d_deploy.quant.lower import to_intgraph
-from d2d_deploy.quant.params import derive_params
+from d2d_deploy.quant.int_params import derive_params
 
 LIMIT = 2**31
 
@@ -174,7 +174,7 @@ def test_precision_gate_names_the_channel_and_quant_json_shows_the_margins():
     """A channel whose multiplier rounds to kappa 1 (37.5 % error) fails the gate; quant.json
     carries every channel's bits and the margin over the gate."""
     from d2d_deploy.errors import QuantizationError
-    from d2d_deploy.quant.params import MIN_MULTIPLIER_BITS, LayerProof, _check_precision
+    from d2d_deploy.quant.int_params import MIN_MULTIPLIER_BITS, LayerProof, _check_precision
 
     def proof(kappa, mult, max_acc):
         return LayerProof(10, np.array(kappa, np.int64), None, np.zeros(len(kappa), np.int64), None,
@@ -189,7 +189,7 @@ def test_precision_gate_names_the_channel_and_quant_json_shows_the_margins():
 
 
 def test_quant_json_has_multiplier_margins():
-    from d2d_deploy import testnets
+    import testnets
     from d2d_deploy.quant.api import quantize_model
 
     factory, shape = testnets.TEST_NETWORKS["odd_plain"]

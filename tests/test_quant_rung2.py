@@ -10,9 +10,9 @@ import pytest
 import torch
 
 from d2d_deploy import sim
-from d2d_deploy.models import FCNN, decode_maps
+from d2d_drone.models import FCNN, decode_maps
 from d2d_deploy.quant import quantize_model
-from d2d_deploy.testnets import TEST_NETWORKS
+from testnets import TEST_NETWORKS
 
 
 def adversarial(h: int, w: int, c: int) -> np.ndarray:
@@ -80,7 +80,7 @@ def _fcnn_with_bn_stats(frames: np.ndarray) -> FCNN:
 
 @pytest.fixture(scope="module")
 def fcnn_case():
-    from d2d_deploy.data import render_frames
+    from d2d_drone.data import render_frames
 
     calib = render_frames(32, seed=5, progress=False).image
     test = render_frames(64, seed=6, progress=False).image
@@ -146,8 +146,8 @@ def test_other_calibration_methods_stay_exact(method):
 def test_trained_fcnn_fake_quant_equals_the_simulator():
     """Trained weights (not random init), in CI: a small FCNN trained here for 3 epochs on 96
     rendered frames, so its BN statistics and weight spreads are those of training."""
-    from d2d_deploy.data import render_frames
-    from d2d_deploy.train import train_model
+    from d2d_drone.data import render_frames
+    from d2d_drone.train import train_model
 
     ds = render_frames(128, seed=8, progress=False)
     model, history = train_model("fcnn", ds.subset(np.arange(96)), 3, lr=1e-2, batch=16, seed=0,

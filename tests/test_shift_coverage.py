@@ -19,9 +19,9 @@ import pytest
 
 from d2d_deploy import sim
 from d2d_deploy.codegen import build as cbuild
-from d2d_deploy.proof import INT32_LIMIT, act_abs_max, int32_bound, max_abs_acc, proof_problem
-from d2d_deploy.testing import GraphBuilder
+from d2d_deploy.proof import INT32_LIMIT, accumulator_bound, act_abs_max, max_abs_acc, proof_problem
 from d2d_deploy.verify import get_backend, run_verification
+from random_graphs import GraphBuilder
 from test_codegen_support import build_shared, frames, make_project, run_and_compare
 
 
@@ -46,7 +46,8 @@ def _force_shift(graph, layer, shift: int) -> None:
             new = [np.sign(k).astype(np.int64) * (room // 2 // a) for k, a in zip(kappas, acc)]
         else:
             new = [np.where(kappas[0] < 0, -1, 1) * (room // acc)]
-    assert max(int32_bound(new[0], lam, acc, new[1] if len(new) > 1 else None)) < INT32_LIMIT
+    bound = accumulator_bound(new[0], acc[0], lam, new[1], acc[1]) if len(new) > 1 else accumulator_bound(new[0], acc, lam)
+    assert max(bound) < INT32_LIMIT
     layer.kappa = new[0].astype(np.int32)
     if len(new) > 1:
         layer.kappa2 = new[1].astype(np.int32)

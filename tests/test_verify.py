@@ -13,7 +13,7 @@ from onnx import numpy_helper
 from d2d_deploy import sim, verify
 from d2d_deploy.errors import DataError
 from d2d_deploy.onnx_io import read_onnx, write_onnx
-from d2d_deploy.testing import GraphBuilder, fcnn_like_graph, random_graph
+from random_graphs import GraphBuilder, fcnn_like_graph, random_graph
 from cli_runner import run_cli
 
 
@@ -145,7 +145,7 @@ def test_cli_unknown_backend_and_bad_inputs_exit_2(small_fcnn, monkeypatch, caps
 
 # ---------------------------------------------------------------------------------------------
 def write_dataset(path, images):
-    from d2d_deploy.data import D2DDataset, save_dataset
+    from d2d_drone.data import D2DDataset, save_dataset
 
     n = len(images)
     save_dataset(D2DDataset(image=images, proj_u=np.zeros(n, np.float32), proj_v=np.zeros(n, np.float32),

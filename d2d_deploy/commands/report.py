@@ -29,9 +29,10 @@ _FILE = click.Path(dir_okay=False, writable=True)
 @click.option("--backend", default="rv32", show_default=True, help="Which build of --build to measure.")
 def report(model: str, json_path, csv_path, md_path, plan_path, plots_dir, build_dir, backend, **target_kwargs) -> None:
     """Tile every layer for L1, place L2, estimate cycles/frame and fps (ESTIMATE)."""
+    from d2d_deploy.driver import back_end
     from d2d_deploy.errors import BudgetError
     from d2d_deploy.onnx_io import read_onnx  # onnx is imported only when a model is read
-    from d2d_deploy.planner.plan import plan_network, save_plan
+    from d2d_deploy.planner.plan import save_plan
     from d2d_deploy.planner.report import build_report, render_csv, render_markdown, render_text, write_plots
 
     target = target_from_options(target_kwargs)
@@ -40,7 +41,7 @@ def report(model: str, json_path, csv_path, md_path, plan_path, plots_dir, build
         if path is not None:
             check_writable(path, flag, kind)
     graph = read_onnx(model)
-    plan = plan_network(graph, target)
+    plan = back_end(graph, target, codegen=False).plan
     image = measured_image(graph, plan, build_dir, backend) if build_dir else None
     data = build_report(graph, plan, source=model, image=image)
     if data["l2"]["used"] > data["l2"]["capacity"]:

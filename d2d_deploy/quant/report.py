@@ -1,5 +1,5 @@
 """quant.json: per layer the scales, shift, kappa/lambda ranges, int32 bound and margin, the
-multiplier precision per channel (bits, and the margin over the gate of quant/params.py); the
+multiplier precision per channel (bits, and the margin over the gate of quant/int_params.py); the
 calibration; the QAT history and the accuracy table when computed. Data first, then text.
 """
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 
 from d2d_deploy.ir import IntGraph
 from d2d_deploy.quant.fakequant import QuantNet, weight_scale
-from d2d_deploy.quant.params import INT32_LIMIT, MIN_MULTIPLIER_BITS, LayerProof
+from d2d_deploy.quant.int_params import INT32_LIMIT, MIN_MULTIPLIER_BITS, LayerProof
 
 
 def _layer_entry(graph: IntGraph, q, stats: dict, proof: LayerProof | None) -> dict:
