@@ -29,6 +29,7 @@ from d2d_deploy.quant.calibrate import METHODS
 from d2d_deploy.quant.fakequant import QuantNet
 from d2d_deploy.quant.int_decode import DECODE_UNITS, HEAD_DECODE_RULE
 from d2d_deploy.quant.int_params import LayerProof
+from d2d_deploy.quant.support import check_finite
 
 DEFAULT_CALIB_FRAMES = 256
 DEFAULT_INPUT_SCALE = 1.0 / 255.0
@@ -189,6 +190,10 @@ def quantize_model(model: nn.Module | str | Path, calib="random", *, input_shape
     model = model.eval()
     shape = _input_shape(model, input_shape)
     name = name or getattr(model, "arch", None) or type(model).__name__
+    check_finite(model, name)
+    if eval_data is not None and getattr(model, "decode_spec", None) is None:
+        raise QuantizationError(f"--eval-data: the float vs int8 accuracy table is defined for the FCNN (a model with "
+                                f"a decode_spec); model '{name}' has none")
     calib_set: dict = {}  # read after capture, so an unsupported model is reported before a bad file
 
     def frames() -> np.ndarray:

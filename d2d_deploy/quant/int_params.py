@@ -1,16 +1,14 @@
 """Integer parameters and the int32 overflow proof, per layer.
 
 For each requantizing layer, the largest shift s (<= MAX_SHIFT) is chosen for which every
-channel c satisfies, exactly in integers,
-    |kappa[c]| * max|acc[c]| + |lambda[c]| < 2^31,
-    max|acc[c]| = A * sum|w_q[c]|   (conv, dwconv, linear; A = 255 for uint8 inputs, 128 for int8)
-                = A * kh * kw       (avgpool)
-    and for add: |kappa| * A0 + |kappa2| * A1 + |lambda| < 2^31,
-with kappa, lambda from QLayer.int_params (the same code the fake-quant forward runs; the
-formula and the bound are quant/requant.py's). The
-bound of the worst channel and its margin (log2(2^31 / bound) bits) are recorded. If no shift
-fits, or a channel whose output can move by half an LSB gets kappa 0, it is a
-QuantizationError naming the layer.
+channel meets the int32 bound of d2d_deploy/proof.py (|kappa| * max|acc| + |lambda| < 2^31,
+exactly in integers; the ONNX reader re-derives it on every model it reads), with kappa,
+lambda from QLayer.int_params (the same code the fake-quant forward runs; the formula is
+quant/requant.py's). The bound of the worst channel and its margin (log2(2^31 / bound) bits)
+are recorded. If no shift fits, or a channel whose output can move by half an LSB gets kappa 0,
+it is a QuantizationError naming the layer. So is a channel whose output can move by an LSB
+and whose multiplier kappa / 2^shift is off by more than 2^-MIN_MULTIPLIER_BITS (the
+precision gate).
 """
 from __future__ import annotations
 
@@ -21,9 +19,13 @@ import numpy as np
 import torch
 
 from d2d_deploy.errors import QuantizationError
-from d2d_deploy.ir import DTYPE_RANGE
+from d2d_deploy.proof import INT32_LIMIT, accumulator_bound, act_abs_max, max_abs_acc
 from d2d_deploy.quant.fakequant import QLayer, QuantNet, weight_scale
-from d2d_deploy.quant.requant import INT32_LIMIT, MAX_SHIFT, accumulator_bound
+from d2d_deploy.quant.requant import MAX_SHIFT
+
+# Precision gate: every channel whose output can move by >= 1 LSB (|M| * max|acc| >= 1) must carry
+# its multiplier M as kappa / 2^shift to within 2^-MIN_MULTIPLIER_BITS relative error (kappa >= 16).
+MIN_MULTIPLIER_BITS = 5
 
 
 @dataclass
@@ -45,9 +47,32 @@ class LayerProof:
     def margin_bits(self) -> float:
         return math.log2(INT32_LIMIT / max(self.worst_bound, 1))
 
+    @property
+    def kappas(self) -> np.ndarray:
+        """The multipliers' integers, aligned with `multiplier` (add: kappa, kappa2)."""
+        return self.kappa if self.kappa2 is None else np.concatenate([self.kappa, self.kappa2])
+
+    @property
+    def multiplier_rel_error(self) -> np.ndarray:
+        """|kappa / 2^shift - M| / |M| per channel (add: per input); 0 where M = 0."""
+        m = np.asarray(self.multiplier, np.float64)
+        err = np.abs(self.kappas / 2.0**self.shift - m)
+        return np.divide(err, np.abs(m), out=np.zeros_like(m), where=m != 0)
+
+    @property
+    def multiplier_matters(self) -> np.ndarray:
+        """Channels (add: inputs) whose output can move by at least one LSB: |M| * max|acc| >= 1."""
+        return np.abs(np.asarray(self.multiplier, np.float64)) * self.max_abs_acc >= 1
+
+    @property
+    def multiplier_bits(self) -> np.ndarray:
+        """-log2 of the relative error per channel (inf when exact)."""
+        with np.errstate(divide="ignore"):
+            return -np.log2(self.multiplier_rel_error)
+
 
 def _input_abs_max(qnet: QuantNet, name: str) -> int:
-    return max(abs(v) for v in DTYPE_RANGE["uint8" if qnet.unsigned[name] else "int8"])
+    return act_abs_max(qnet.unsigned[name])
 
 
 def _multiplier(q: QLayer) -> np.ndarray:
@@ -66,21 +91,10 @@ def _candidate(q: QLayer, shift: int, in_max: list[int]):
     if any(np.abs(v).max() >= INT32_LIMIT for v in p.values()):
         return None
     kappa = p["kappa"].astype(np.int64)
-    lam = p["lambda_"].astype(np.int64)
-    w_q = p.get("w_q")
+    max_acc = max_abs_acc(q.op, in_max, len(kappa), p.get("w_q"), tuple(q.attrs.get("kernel", (1, 1))))
     if q.op == "add":
-        kappa2 = p["kappa2"].astype(np.int64)
-        max_acc = np.array(in_max, dtype=np.int64)
-        return p, max_acc, accumulator_bound(kappa, max_acc[0], lam, kappa2, max_acc[1])
-    if q.op == "avgpool":
-        kh, kw = q.attrs["kernel"]
-        max_acc = np.full(q.out_channels, in_max[0] * kh * kw, dtype=np.int64)
-    else:
-        max_acc = in_max[0] * np.abs(w_q.astype(np.int64)).reshape(len(kappa), -1).sum(axis=1)
-    # float pre-check: products far beyond 2^31 could overflow int64 on the exact path
-    if float((np.abs(kappa).astype(np.float64) * max_acc).max()) >= 2.0 * INT32_LIMIT:
-        return None
-    return p, max_acc, accumulator_bound(kappa, max_acc, lam)
+        return p, max_acc, accumulator_bound(kappa, max_acc[0], p["lambda_"], p["kappa2"], max_acc[1])
+    return p, max_acc, accumulator_bound(kappa, max_acc, p["lambda_"])
 
 
 def derive_layer(qnet: QuantNet, q: QLayer) -> LayerProof:
@@ -107,9 +121,24 @@ def derive_layer(qnet: QuantNet, q: QLayer) -> LayerProof:
     elif (p["kappa"] == 0).any() or (p["kappa2"] == 0).any():
         raise QuantizationError(f"layer '{q.name}': an input's multiplier rounds to 0 at shift {shift}")
     w_q = p.get("w_q")
-    return LayerProof(shift, p["kappa"].astype(np.int64), p["kappa2"].astype(np.int64) if "kappa2" in p else None,
-                      p["lambda_"].astype(np.int64), None if w_q is None else w_q.astype(np.int8),
-                      max_acc, bound.astype(np.int64), mult)
+    proof = LayerProof(shift, p["kappa"].astype(np.int64), p["kappa2"].astype(np.int64) if "kappa2" in p else None,
+                       p["lambda_"].astype(np.int64), None if w_q is None else w_q.astype(np.int8),
+                       max_acc, bound.astype(np.int64), mult)
+    _check_precision(q.name, proof)
+    return proof
+
+
+def _check_precision(name: str, proof: LayerProof) -> None:
+    """The precision gate (MIN_MULTIPLIER_BITS), on the channels whose output can move by an LSB."""
+    bits = np.where(proof.multiplier_matters, proof.multiplier_bits, np.inf)
+    c = int(np.argmin(bits))
+    if bits[c] < MIN_MULTIPLIER_BITS:
+        what = ("input 1" if c else "input 0") if proof.kappa2 is not None else f"channel {c}"
+        raise QuantizationError(
+            f"layer '{name}': {what}: multiplier {proof.multiplier[c]:.4g} is carried as kappa / 2^shift = "
+            f"{int(proof.kappas[c])} / 2^{proof.shift} (relative error {100 * proof.multiplier_rel_error[c]:.1f} %, "
+            f"{bits[c]:.1f} bits < the {MIN_MULTIPLIER_BITS} required): the layer's int32 bound limits its shift to "
+            f"{proof.shift}; this channel's weight scale is far below the layer's largest")
 
 
 def derive_params(qnet: QuantNet) -> dict[str, LayerProof]:
