@@ -177,3 +177,18 @@ def test_qat_fine_tunes_and_rederives(tmp_path):
     assert not np.array_equal(qat_w, ptq_w)  # the weights moved and the integers were re-derived
     frames = data.image[:4, ..., None]
     assert np.array_equal(sim.simulate(result.graph, frames)["head"], result.qnet.run_int(frames)["head"])
+
+
+def test_random_init_factory_is_repeatable_for_a_seed(monkeypatch, capsys, tmp_path):
+    """`--model` without a state_dict (make budget, make host-test): the factory's random init follows --seed."""
+    outs = {}
+    for run, seed in (("a", 0), ("b", 0), ("c", 1)):
+        # the global torch RNG is in a different state each time, as in two separate processes
+        torch.manual_seed(1000 + ord(run))
+        outs[run] = tmp_path / f"{run}.q.onnx"
+        code, _, err = run_cli(monkeypatch, capsys, "quantize", "--model", "d2d_drone.models.fcnn:FCNN", "--calib",
+                               "random", "--calib-frames", 2, "--seed", seed, "--out", outs[run], "--quiet")
+        assert code == 0, err
+    weights = {run: read_onnx(path).layer("conv2").weight for run, path in outs.items()}
+    assert np.array_equal(weights["a"], weights["b"])
+    assert not np.array_equal(weights["a"], weights["c"])

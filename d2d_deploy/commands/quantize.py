@@ -46,7 +46,8 @@ def parse_input_shape(text: str | None) -> tuple[int, int, int] | None:
 @click.option("--qat-frames", type=click.IntRange(min=1), default=None, help="Use only the first N training frames.")
 @click.option("--eval-data", type=click.Path(dir_okay=False), help="Test set: add the float vs int8 accuracy table (FCNN).")
 @click.option("--eval-frames", type=click.IntRange(min=1), default=None)
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seeds the random calibration frames, QAT and the random init of a --model factory.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Integer ONNX to write (model.q.onnx).")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), help="quant.json to write.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON instead of text.")

@@ -65,14 +65,21 @@ def load_factory(spec: str):
     return factory
 
 
-def load_model(checkpoint: str | Path | None = None, model_spec: str | None = None, arch: str | None = None) -> nn.Module:
-    """A task checkpoint (the load_checkpoint hook), or a factory (`model_spec`) plus an optional state_dict file."""
+def load_model(checkpoint: str | Path | None = None, model_spec: str | None = None, arch: str | None = None,
+               seed: int = 0) -> nn.Module:
+    """A task checkpoint (the load_checkpoint hook), or a factory (`model_spec`) plus an optional state_dict file.
+
+    The factory runs under torch.manual_seed(seed), so a randomly initialised network (`--model`
+    without a state_dict, as `make budget` and `make host-test` use) is the same on every run.
+    """
     if model_spec is None:
         if checkpoint is None:
             raise CheckpointError("no model: give a checkpoint or --model package.module:factory")
         return plugins.hook("load_checkpoint", "--checkpoint without --model")(checkpoint, expect_arch=arch)
     try:
-        model = load_factory(model_spec)()
+        with torch.random.fork_rng():
+            torch.manual_seed(seed)
+            model = load_factory(model_spec)()
     except CheckpointError:
         raise
     except Exception as exc:
@@ -186,7 +193,7 @@ def quantize_model(model: nn.Module | str | Path, calib="random", *, input_shape
         raise QuantizationError(f"--input-scale {input_scale}: must be > 0")
     checkpoint = model if isinstance(model, (str, Path)) else None  # its training record picks the frames
     if isinstance(model, (str, Path)) or model is None:
-        model = load_model(model, model_spec, arch)
+        model = load_model(model, model_spec, arch, seed)
     model = model.eval()
     shape = _input_shape(model, input_shape)
     name = name or getattr(model, "arch", None) or type(model).__name__
