@@ -188,17 +188,15 @@ def test_gvsoc_catches_a_changed_weight_byte(fault_base, workdir):
     assert "first mismatch" in _caught(graph, project)
 
 
-def test_gvsoc_catches_a_removed_dma_wait(fault_base, workdir):
-    graph, project = _mutated(fault_base, workdir, "nowait", "d2d_exec.c",
-                              lambda t: t.replace("        wait_all(&load_jobs[set]);\n", "", 1))
-    # caught as wrong bytes, as a job reissued before its wait, or as the runaway program the
-    # overflowing job table makes
-    assert re.search(r"before its d2d_dma_wait|first mismatch|runaway|did not finish", _caught(graph, project))
+# A removed load wait is not in this list: with the DMA ring of d2d_exec.c the transfers of a
+# tile finish on GVSoC before its compute starts, so the output stays exact there; the host
+# rung, whose DMA copies only at the wait and poisons until then, catches it
+# (tests/test_codegen_dma.py).
 
 
 def test_gvsoc_catches_a_prefetch_into_the_slot_being_read(fault_base, workdir):
     graph, project = _mutated(fault_base, workdir, "slot", "d2d_exec.c",
-                              lambda t: t.replace("L->l1.x0[t->in_slot]", "L->l1.x0[0]"))
+                              lambda t: t.replace("L->l1.x0[in_slot]", "L->l1.x0[0]"))
     assert "first mismatch" in _caught(graph, project)
 
 
