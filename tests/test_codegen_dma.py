@@ -23,6 +23,7 @@ import random_graphs as testing
 from d2d_deploy.codegen.emit import generate
 from d2d_deploy.codegen.layer_sources import layer_sources
 from d2d_deploy.codegen.project import write_project
+from d2d_deploy.codegen.tile_table import SHAPE_BITS
 from d2d_deploy.onnx_io import write_onnx
 from d2d_deploy.planner.plan import plan_network
 from d2d_deploy.targets import load_target
@@ -128,10 +129,11 @@ def test_a_prefetch_into_the_slot_being_read_fails_at_that_layer(workdir, fcnn, 
     project = workdir / "prefetch_clash"
     shutil.copytree(fcnn_project, project, ignore=shutil.ignore_patterns("build-*"))
     lines = (project / "layer_02_conv3.c").read_text().splitlines(keepends=True)
-    rows = [i for i, line in enumerate(lines) if line.startswith("    {{")]
-    fields = re.match(r"(    \{\{[^}]*\}, \d+, )(\d+)(, .*)", lines[rows[1]], re.S)
-    assert fields and fields.group(2) == "1"  # tile 1: c0, then in_slot
-    lines[rows[1]] = fields.group(1) + "0" + fields.group(3)
+    row = next(i for i, line in enumerate(lines) if line.startswith("static const d2d_tile_t tiles[")) + 2  # tile 1
+    fields = re.match(r"(    \{\d+, \d+, \d+, )(\d+)(\},.*)", lines[row], re.S)
+    in_slot_bit = 1 << SHAPE_BITS  # shape_flags = shape | in_slot << SHAPE_BITS | ... (codegen/tile_table.py)
+    assert fields and int(fields.group(2)) & in_slot_bit  # tile 1 loads into slot 1
+    lines[row] = fields.group(1) + str(int(fields.group(2)) & ~in_slot_bit) + fields.group(3)
     (project / "layer_02_conv3.c").write_text("".join(lines))
     proc = _verify_host(fcnn_onnx, project)
     _assert_fails_at(proc, "conv3", ["conv1", "conv2"])
