@@ -1,52 +1,78 @@
-# d2d_deploy — the two commands a new user needs: `make demo` and `make test`.
+# d2d_deploy: a new user needs `make demo` and `make test` (README, "Set-up" and "make targets").
+PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 CLI    := $(VENV)/bin/d2d-deploy
 STAMP  := $(VENV)/.installed
-SYSPKG := gcc-riscv64-unknown-elf picolibc-riscv64-unknown-elf qemu-system-misc
+CHECK  := PYTHON=$(PYTHON) sh tools/check_system.sh
+# pyproject.toml gives torch a floor (the `torch` extra); setup installs the release the project
+# is tested with. Where pip would pick a CUDA build, add the CPU index:
+#   make setup TORCH_PIP="--index-url https://download.pytorch.org/whl/cpu"
+TORCH     ?= torch==2.13.0
+TORCH_PIP ?=
+# the FCNN shipped with the package (provenance: fcnn.provenance.json beside it)
+PRETRAINED := d2d_deploy/models/pretrained/fcnn.pt
+CHECKPOINT ?= $(PRETRAINED)
 DEMO   := demo_out
+TRAIN  := build/train-demo
 
-.PHONY: setup system-packages test demo host-test budget clean
+.PHONY: setup venv system-python system-host system-rv32 test test-fast demo train-demo host-test budget clean
 
-setup: $(STAMP) system-packages
+setup: system-host system-rv32 venv
 
-# torch is pinned (==2.13.0) in pyproject.toml: that is the CPU build.
-$(STAMP): pyproject.toml
-	python3 -m venv $(VENV)
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml | system-python
+	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -e '.[dev]'
+	$(VENV)/bin/pip install -q $(TORCH_PIP) '$(TORCH)'
+	$(VENV)/bin/pip install -q -e '.[torch,dev]'
 	touch $@
 
-# RISC-V cross compiler, picolibc and QEMU for the rv32 backend, from the system's packages.
-system-packages:
-	@missing=""; \
-	command -v riscv64-unknown-elf-gcc >/dev/null || missing="$$missing gcc-riscv64-unknown-elf"; \
-	[ -d /usr/lib/picolibc/riscv64-unknown-elf ] || missing="$$missing picolibc-riscv64-unknown-elf"; \
-	command -v qemu-system-riscv32 >/dev/null || missing="$$missing qemu-system-misc"; \
-	if [ -n "$$missing" ]; then \
-	  echo "installing system packages:$$missing"; \
-	  if [ "$$(id -u)" = 0 ]; then SUDO=""; else SUDO=sudo; fi; \
-	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
-	fi
+# System packages (installed when root, else the exact apt-get command and exit 1): tools/check_system.sh
+system-python system-host system-rv32:
+	@$(CHECK) $(@:system-%=%)
 
+# The whole suite.
 test: setup
 	$(PY) -m pytest
 
-# The main job end to end on a small embedded default (a few minutes on 2 cores):
-# synth -> train -> evaluate -> quantize (float vs int8 table) -> report -> codegen -> verify (host).
-demo: setup
+# The edit loop: the suite without the slow end-to-end and the cross-compile (QEMU) tests.
+test-fast: system-host venv
+	$(PY) -m pytest -m "not slow and not cross"
+
+# The shipped FCNN end to end (about a minute on 2 idle cores): render a test set, quantize
+# (float vs int8 table), evaluate with pictures, report, codegen, verify the generated C.
+demo: system-host venv
 	mkdir -p $(DEMO)
-	$(CLI) synth --n 3000 --seed 1 --out $(DEMO)/train.h5
 	$(CLI) synth --n 400 --seed 2 --out $(DEMO)/test.h5
-	$(CLI) train --arch fcnn --data $(DEMO)/train.h5 --epochs 4 --seed 0 --out $(DEMO)/fcnn.pt
-	$(CLI) evaluate --checkpoint $(DEMO)/fcnn.pt --data $(DEMO)/test.h5 --json $(DEMO)/metrics.json --plots $(DEMO)/plots
-	$(CLI) quantize --checkpoint $(DEMO)/fcnn.pt --calib $(DEMO)/train.h5 --calib-frames 128 \
+	$(CLI) synth --n 128 --seed 3 --out $(DEMO)/calib.h5
+	$(CLI) quantize --checkpoint $(CHECKPOINT) --calib $(DEMO)/calib.h5 --calib-frames 128 \
 	    --eval-data $(DEMO)/test.h5 --out $(DEMO)/fcnn.q.onnx --report $(DEMO)/quant.json
+	$(CLI) evaluate --checkpoint $(CHECKPOINT) --data $(DEMO)/test.h5 --json $(DEMO)/metrics.json \
+	    --plots $(DEMO)/plots --int8 $(DEMO)/fcnn.q.onnx
 	$(CLI) report $(DEMO)/fcnn.q.onnx --target gap8 --json $(DEMO)/report.json --md $(DEMO)/report.md \
 	    --plan $(DEMO)/plan.json --plots $(DEMO)/plots
 	$(CLI) codegen $(DEMO)/fcnn.q.onnx --target gap8 --plan $(DEMO)/plan.json --out $(DEMO)/gap8
 	$(CLI) verify $(DEMO)/fcnn.q.onnx --build $(DEMO)/gap8 --backend host --inputs 8 --data $(DEMO)/test.h5
-	@echo "demo done: generated GAP8 project in $(DEMO)/gap8 (make -C $(DEMO)/gap8 for the GAP SDK build)"
+	@# GVSoC rung (issue 10): runs once `verify` has the gvsoc backend; until then one line says so.
+	@if $(CLI) verify --help | grep -q 'gvsoc'; then \
+	  $(CLI) verify $(DEMO)/fcnn.q.onnx --build $(DEMO)/gap8 --backend gvsoc --inputs 2 --data $(DEMO)/test.h5; \
+	else echo "verify gvsoc: not run: this d2d-deploy has no gvsoc backend"; fi
+	@echo "demo done: pictures in $(DEMO)/plots, generated GAP8 project in $(DEMO)/gap8"
+
+# Trains the FCNN as the shipped one was trained (README, "The shipped FCNN"; 20-35 min on one
+# thread), evaluates it, and writes it with its provenance to $(TRAIN)/pretrained.
+# Then: make demo CHECKPOINT=$(TRAIN)/pretrained/fcnn.pt
+train-demo: venv
+	mkdir -p $(TRAIN)
+	$(CLI) synth --n 8000 --seed 1 --out $(TRAIN)/train.h5 --val-frac 0.05
+	$(CLI) synth --n 2000 --seed 2 --out $(TRAIN)/test.h5
+	$(CLI) train --arch fcnn --data $(TRAIN)/train.h5 --epochs 15 --batch 32 --lr 0.01 --seed 0 --threads 1 --out $(TRAIN)/fcnn.pt
+	$(CLI) evaluate --checkpoint $(TRAIN)/fcnn.pt --data $(TRAIN)/test.h5 --json $(TRAIN)/fcnn_metrics.json | tee $(TRAIN)/eval.log
+	$(PY) tools/ship_checkpoint.py --checkpoint $(TRAIN)/fcnn.pt --train-data $(TRAIN)/train.h5 \
+	    --test-data $(TRAIN)/test.h5 --metrics $(TRAIN)/fcnn_metrics.json --eval-log $(TRAIN)/eval.log \
+	    --commit "$$(git rev-parse --short HEAD)" --out $(TRAIN)/pretrained
 
 # Rungs 4 and 5 on the FCNN: generated C on the host (ASan+UBSan, 32 frames) and on RV32
 # under QEMU (2 frames), every layer bit-exact against the numpy simulator.

@@ -2,7 +2,8 @@
 
 Commands are imported only when invoked, so `d2d-deploy report` does not pay for torch.
 User errors (D2DError) print as one line `error: ...` and exit 2; a verification mismatch
-(VerificationError) prints its report line and exits 1. No tracebacks for either.
+(VerificationError) prints its report line and exits 1. No tracebacks for either. Without
+torch (the `torch` extra) report, codegen and verify work; the commands that need it say so.
 """
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import sys
 
 import click
 
+from d2d_deploy.deps import missing_torch
 from d2d_deploy.errors import D2DError, VerificationError
 
 # command name -> module under d2d_deploy.commands defining a click command of that name,
@@ -25,7 +27,20 @@ class LazyGroup(click.Group):
     def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
         if name not in COMMANDS:
             return None
-        return getattr(importlib.import_module(f"d2d_deploy.commands.{name}"), name)
+        try:
+            return getattr(importlib.import_module(f"d2d_deploy.commands.{name}"), name)
+        except ModuleNotFoundError as exc:
+            if exc.name != "torch":
+                raise
+            return needs_torch_command(name)
+
+
+def needs_torch_command(name: str) -> click.Command:
+    """Stands in for a command whose module imports torch when torch is not installed."""
+    def refuse(**_):
+        raise missing_torch(name)
+    return click.Command(name, callback=refuse, help="(needs torch: pip install 'd2d-deploy[torch]')",
+                         context_settings={"ignore_unknown_options": True, "allow_extra_args": True})
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -48,6 +63,12 @@ def main() -> None:
     except D2DError as exc:
         click.echo(f"error: {exc}", err=True)
         sys.exit(exc.exit_code)
+    except ModuleNotFoundError as exc:  # a command that imports torch when it runs (quantize)
+        if exc.name != "torch":
+            raise
+        error = missing_torch(next((arg for arg in sys.argv[1:] if arg in COMMANDS), "COMMAND"))
+        click.echo(f"error: {error}", err=True)
+        sys.exit(error.exit_code)
     except VerificationError as exc:
         click.echo(f"MISMATCH: {exc}", err=True)
         sys.exit(exc.exit_code)

@@ -41,6 +41,10 @@ class BuildError(D2DError):
     """A generated C project failed to build or run (compiler/emulator missing or failing)."""
 
 
+class DependencyError(D2DError):
+    """A package a command needs is not installed, or is older than its floor (d2d_deploy/deps.py)."""
+
+
 class VerificationError(Exception):
     """Two rungs of the verification ladder disagree (exit code 1)."""
 

@@ -24,7 +24,6 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
-from tqdm import tqdm
 
 from d2d_deploy.data import D2DDataset, gt_maps
 from d2d_deploy.data.drone import led_side_in_view
@@ -32,6 +31,7 @@ from d2d_deploy.errors import DataError
 from d2d_deploy.metrics import paper_metrics
 from d2d_deploy.models import build_model, decode_maps, project_pose
 from d2d_deploy.models.fcnn import FCNNConfig
+from d2d_deploy.progress import progress_bar
 
 GT_RADIUS_PX = 4.0  # soft-disc radius of the GT position map, pixels at 160 px
 LR_FINAL_FRACTION = 0.05
@@ -267,8 +267,8 @@ def train_model(arch: str, dataset: D2DDataset, epochs: int, *, model: nn.Module
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(1, epochs * steps_per_epoch),
                                                           eta_min=lr * LR_FINAL_FRACTION)
     history: list[dict] = []
-    bar = tqdm(total=epochs * steps_per_epoch, desc=f"train {arch}", unit="batch", disable=not progress,
-               dynamic_ncols=True, mininterval=2.0)
+    bar = progress_bar(total=epochs * steps_per_epoch, desc=f"train {arch}", unit="batch", enabled=progress,
+                       dynamic_ncols=True, mininterval=2.0)
     for epoch in range(1, epochs + 1):
         t0 = time.perf_counter()
         model.train()

@@ -16,15 +16,14 @@ fresh simulation of `graph_ref`; `run_verification` does frames in chunks with a
 from __future__ import annotations
 
 import importlib
-import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from tqdm import tqdm
 
 from d2d_deploy.errors import DataError, UnsupportedError, VerificationError
 from d2d_deploy.ir import IntGraph
+from d2d_deploy.progress import progress_bar
 from d2d_deploy.sim import simulate
 
 Backend = Callable[[IntGraph, np.ndarray, dict], dict[str, np.ndarray]]
@@ -36,9 +35,11 @@ def run_onnxruntime(graph: IntGraph, images: np.ndarray, options: dict) -> dict[
     """The onnx backend: onnxruntime (CPU) on options["onnx_path"] (else on the encoding of
     `graph`), every tensor of the graph exposed as an extra output, one frame per run."""
     import onnx
-    import onnxruntime as ort
 
+    from d2d_deploy.deps import require_onnxruntime
     from d2d_deploy.onnx_io import build_model, value_info
+
+    ort = require_onnxruntime()
 
     model = onnx.load_model(options["onnx_path"]) if options.get("onnx_path") else build_model(graph)
     present = {o.name for o in model.graph.output}
@@ -176,7 +177,7 @@ def run_verification(graph: IntGraph, images: np.ndarray, backend: Backend, opti
     """Backend vs simulator on all frames, `chunk_frames` at a time (bounded memory)."""
     report = VerifyReport(0)
     n = images.shape[0]
-    with tqdm(total=n, unit="frame", desc="verify", file=sys.stderr, disable=not progress or n < 8, leave=False) as bar:
+    with progress_bar(total=n, unit="frame", desc="verify", enabled=progress and n >= 8, leave=False) as bar:
         for start in range(0, n, chunk_frames):
             chunk = images[start : start + chunk_frames]
             expected = simulate(graph, chunk)

@@ -12,11 +12,13 @@ from pathlib import Path
 import click
 
 from d2d_deploy.atomic import write_json_atomic
+from d2d_deploy.verify import available_backends
 
 
 @click.command()
 @click.argument("model", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--backend", default="onnx", show_default=True, help="onnx (onnxruntime), or host / rv32 (generated C, needs --build).")
+@click.option("--backend", type=click.Choice(sorted(available_backends())), default="onnx", show_default=True,
+              help="onnx: onnxruntime; the others run a build of the generated C (needs --build).")
 @click.option("--inputs", "n_inputs", type=click.IntRange(min=1), default=8, show_default=True, help="Number of frames.")
 @click.option("--data", type=click.Path(dir_okay=False), default=None, help="HDF5 dataset: its first N images (centre-cropped); default uniform random frames.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the random frames.")

@@ -13,7 +13,6 @@ Deterministic for a seed: one numpy Generator drawn in a fixed order.
 from __future__ import annotations
 
 import numpy as np
-from tqdm import tqdm
 
 from d2d_deploy.data import drone
 from d2d_deploy.data.background import render_backgrounds
@@ -23,6 +22,7 @@ from d2d_deploy.data.raster import (WindowCanvas, capsule_coverage, conic_covera
                                     union)
 from d2d_deploy.data.schema import D2DDataset
 from d2d_deploy.data.sensor import apply_camera
+from d2d_deploy.progress import progress_bar
 
 GENERATOR = "d2d_deploy.synth"
 GENERATOR_VERSION = "1.2"
@@ -160,7 +160,7 @@ def render_frames(n: int, seed: int, camera: Camera | None = None, *, clean: boo
         leds = np.asarray(led_status, dtype=np.uint8).reshape(n)
     images = np.empty((n, camera.height, camera.width), dtype=np.uint8)
     with single_thread_blas():
-        for start in tqdm(range(0, n, CHUNK), desc="synth", unit="chunk", disable=not progress, leave=False):
+        for start in progress_bar(range(0, n, CHUNK), desc="synth", unit="chunk", enabled=progress, leave=False):
             _render_chunk(rng, images[start:start + CHUNK], poses[start:start + CHUNK], leds[start:start + CHUNK],
                           camera, clean)
     u, v = camera.project(poses[:, :3])

@@ -8,10 +8,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from d2d_deploy.errors import QuantizationError
 from d2d_deploy.ir import IntGraph
+from d2d_deploy.progress import progress_bar
 
 
 def int8_predict(graph: IntGraph, images: np.ndarray, batch: int = 64, progress: bool = True) -> dict[str, np.ndarray]:
@@ -25,8 +25,8 @@ def int8_predict(graph: IntGraph, images: np.ndarray, batch: int = 64, progress:
     h, w, c = graph.tensor(graph.input).shape
     frames = fit_frames(images, (c, h, w), "evaluation frames")
     parts = []
-    for i in tqdm(range(0, len(frames), batch), desc=f"int8 sim {graph.name}", unit="batch", disable=not progress,
-                  dynamic_ncols=True, mininterval=1.0):
+    for i in progress_bar(range(0, len(frames), batch), desc=f"int8 sim {graph.name}", unit="batch", enabled=progress,
+                          dynamic_ncols=True, mininterval=1.0):
         parts.append(simulate(graph, frames[i:i + batch])[decode.output])
     out = np.concatenate(parts).astype(np.float64)
     return {"u": out[:, 0] / 256.0, "v": out[:, 1] / 256.0, "d": out[:, 2] / 1000.0, "led": out[:, 3] / 255.0}

@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from d2d_deploy.errors import DataError
+from d2d_deploy.progress import progress_bar
 from d2d_deploy.quant.fakequant import QuantNet
 
 METHODS = ("minmax", "percentile", "mse")
@@ -69,8 +69,8 @@ def calibrate(qnet: QuantNet, frames: np.ndarray, input_scale: float, method: st
     passes = ["peaks"] + (["histogram"] if method != "minmax" else [])
     with torch.no_grad():
         for p, what in enumerate(passes, 1):
-            bar = tqdm(total=len(frames), desc=f"calibrate {method} ({p}/{len(passes)}: {what})", unit="frame",
-                       disable=not progress, dynamic_ncols=True, mininterval=1.0)
+            bar = progress_bar(total=len(frames), desc=f"calibrate {method} ({p}/{len(passes)}: {what})", unit="frame",
+                               enabled=progress, dynamic_ncols=True, mininterval=1.0)
             for n, x in _batches(frames, input_scale, batch):
                 values = qnet.run(x, "float")
                 for q in layers:
