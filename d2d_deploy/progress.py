@@ -4,7 +4,7 @@
 it returns a tqdm bar. Otherwise it returns a `PlainProgress` with the same few methods
 (iterate, update, set_description, set_postfix, write, close, context manager) that writes no
 carriage return: one line `desc: n/total unit, s` every LOG_INTERVAL_S seconds and one when
-it closes, so that a log file or CI output reads line by line. With progress off it writes
+it closes (unless the last one said the same count), so that a log file or CI output reads line by line. With progress off it writes
 nothing (`write` still prints: those are results, not progress).
 """
 from __future__ import annotations
@@ -33,7 +33,7 @@ class PlainProgress:
         self.total = total if total is not None else (len(iterable) if hasattr(iterable, "__len__") else None)
         self.n, self.postfix, self.fp = 0, "", sys.stderr
         self.start = self.last_line = time.monotonic()
-        self.closed = False
+        self.closed, self.printed_n = False, None
 
     def __iter__(self):
         for item in self.iterable:
@@ -66,11 +66,13 @@ class PlainProgress:
     def close(self) -> None:
         if not self.closed:
             self.closed = True
-            self._line()
+            if self.printed_n != self.n:  # the last interval line may already say it
+                self._line()
 
     def _line(self) -> None:
         if self.silent:
             return
+        self.printed_n = self.n
         count = f"{self.n}/{self.total}" if self.total is not None else str(self.n)
         extra = f", {self.postfix}" if self.postfix else ""
         print(f"{self.desc}: {count} {self.unit}, {time.monotonic() - self.start:.1f} s{extra}", file=self.fp, flush=True)

@@ -71,8 +71,7 @@ def test_progress_in_a_log_is_plain_lines(capsys, monkeypatch):
     assert "\r" not in err
     lines = err.splitlines()
     assert [line.split(",")[0] for line in lines] == ["job: 1/3 frame", "job: 2/3 frame", "job: 3/3 frame",
-                                                      "job: 3/3 frame", "loop: 1/2 chunk", "loop: 2/2 chunk",
-                                                      "loop: 2/2 chunk"]
+                                                      "loop: 1/2 chunk", "loop: 2/2 chunk"]
     with progress.progress_bar(total=3, desc="quiet", enabled=False) as bar:
         bar.update(3)
     assert capsys.readouterr().err == ""

@@ -11,7 +11,7 @@ import pytest
 from onnx import numpy_helper
 
 from d2d_deploy import sim, verify
-from d2d_deploy.errors import DataError
+from d2d_deploy.errors import DataError, UnsupportedError
 from d2d_deploy.onnx_io import read_onnx, write_onnx
 from d2d_deploy.testing import GraphBuilder, fcnn_like_graph, random_graph
 from cli_runner import run_cli
@@ -136,9 +136,10 @@ def test_cli_verify_mismatch_exits_1_with_the_first_bad_layer(small_fcnn, tmp_pa
 def test_cli_unknown_backend_and_bad_inputs_exit_2(small_fcnn, monkeypatch, capsys):
     _, path = small_fcnn
     code, _, err = run_cli(monkeypatch, capsys, *["verify", str(path), "--backend", "gpu"])
-    lines = err.strip().splitlines()
-    assert code == 2 and len(lines) == 1 and lines[0].startswith("error: backend 'gpu' is not available (available: ")
-    assert "onnx" in lines[0]
+    assert code == 2 and "Invalid value for '--backend': 'gpu' is not one of " in err  # --help lists the choices
+    assert "'onnx'" in err
+    with pytest.raises(UnsupportedError, match="backend 'gpu' is not available"):  # the API says it too
+        verify.get_backend("gpu")
     code, _, err = run_cli(monkeypatch, capsys, *["verify", str(path), "--inputs", "0"])
     assert code == 2
 

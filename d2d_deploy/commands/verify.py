@@ -15,9 +15,20 @@ from d2d_deploy.atomic import write_json_atomic
 from d2d_deploy.verify import available_backends
 
 
+class BackendChoice(click.Choice):
+    """The registered backends, read when --backend is parsed or --help shown (modules may register more)."""
+
+    def __init__(self):  # no fixed list: `choices` is read each time
+        self.case_sensitive = True
+
+    @property
+    def choices(self) -> list[str]:
+        return sorted(available_backends())
+
+
 @click.command()
 @click.argument("model", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--backend", type=click.Choice(sorted(available_backends())), default="onnx", show_default=True,
+@click.option("--backend", type=BackendChoice(), default="onnx", show_default=True,
               help="onnx: onnxruntime; the others run a build of the generated C (needs --build).")
 @click.option("--inputs", "n_inputs", type=click.IntRange(min=1), default=8, show_default=True, help="Number of frames.")
 @click.option("--data", type=click.Path(dir_okay=False), default=None, help="HDF5 dataset: its first N images (centre-cropped); default uniform random frames.")
