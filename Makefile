@@ -41,14 +41,15 @@ test: setup
 test-fast: system-host venv
 	$(PY) -m pytest -m "not slow and not cross"
 
-# The shipped FCNN end to end (about a minute on 2 idle cores): render a test set, quantize
-# (float vs int8 table), evaluate with pictures, report, codegen, verify the generated C.
+# The shipped FCNN end to end (README, "make demo"): render the README's test set (2,000 frames,
+# seed 2), quantize (float vs int8 table on its first 400 frames), evaluate on all of it with
+# the pictures, report, codegen, verify the generated C on the host (and on GVSoC once there).
 demo: system-host venv
 	mkdir -p $(DEMO)
-	$(CLI) synth --n 400 --seed 2 --out $(DEMO)/test.h5
+	$(CLI) synth --n 2000 --seed 2 --out $(DEMO)/test.h5
 	$(CLI) synth --n 128 --seed 3 --out $(DEMO)/calib.h5
 	$(CLI) quantize --checkpoint $(CHECKPOINT) --calib $(DEMO)/calib.h5 --calib-frames 128 \
-	    --eval-data $(DEMO)/test.h5 --out $(DEMO)/fcnn.q.onnx --report $(DEMO)/quant.json
+	    --eval-data $(DEMO)/test.h5 --eval-frames 400 --out $(DEMO)/fcnn.q.onnx --report $(DEMO)/quant.json
 	$(CLI) evaluate --checkpoint $(CHECKPOINT) --data $(DEMO)/test.h5 --json $(DEMO)/metrics.json \
 	    --plots $(DEMO)/plots --int8 $(DEMO)/fcnn.q.onnx
 	$(CLI) report $(DEMO)/fcnn.q.onnx --target gap8 --json $(DEMO)/report.json --md $(DEMO)/report.md \

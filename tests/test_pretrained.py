@@ -5,8 +5,10 @@ The README gives R2 u 0.852, v 0.850, d 0.610 and LED AUC 0.922 (LED side in vie
 N_FRAMES frames of seed 2 (the same renderer and seed, but other poses, as the draws depend on
 the frame count). The goal it must meet is the issue's: R2 >= 0.8 on u and v. Beside it
 each figure must lie within TOLERANCE of the README's, a margin chosen from the spread over
-seeds 2-6 of N_FRAMES-frame sets (measured when the checkpoint was shipped: README, "The
-shipped FCNN").
+seeds 2-6 of N_FRAMES-frame sets, measured when the checkpoint was shipped. R2 is that noisy
+because a few frames with a large error dominate it: on 300 frames of seed 2 R2 v is 0.763,
+and 0.845 without its 5 worst frames (83-99 px off in v); on 400 frames 0.794. Fewer frames
+would test the sample, not the network.
 """
 from __future__ import annotations
 
@@ -21,10 +23,11 @@ from d2d_deploy.models import count_params, load_checkpoint
 from d2d_deploy.models.pretrained import FCNN_CHECKPOINT, FCNN_PROVENANCE
 from d2d_deploy.train import evaluate_dataset
 
-N_FRAMES = 300
+N_FRAMES = 1000
 README = {"u": 0.852, "v": 0.850, "d": 0.610, "led_auc_visible": 0.922}  # README, Results: Training
 GOAL_R2_UV = 0.8
-TOLERANCE = {"u": 0.05, "v": 0.05, "d": 0.1, "led_auc_visible": 0.06}
+# seeds 2-6, 1,000 frames each: R2 u 0.810-0.857, v 0.815-0.867, d 0.583-0.635, LED AUC 0.881-0.915
+TOLERANCE = {"u": 0.05, "v": 0.05, "d": 0.05, "led_auc_visible": 0.05}
 
 
 @pytest.fixture(scope="module")
