@@ -4,7 +4,8 @@ frames_grid.png: GRID_FRAMES test frames in which the target is in view (the fir
 file, in order), each with the ground-truth position, the float FCNN's prediction and, given
 the integer graph, the int8 prediction marked, and the distances written above it.
 output_maps.png: one frame and the FCNN's position, depth and LED maps (float network), drawn
-in image pixels. The frame is the first in-view one whose LED is on and on the side facing the
+in image pixels; P's colour scale ends at its peak, so that the weak cells away from the target,
+which pull the barycenter (the decoded position) towards the centre, can be seen. The frame is the first in-view one whose LED is on and on the side facing the
 camera, so that the LED map has something to show (else the first in-view frame).
 The int8 predictions are the integer graph's own decode (d2d_deploy/quant/accuracy.py).
 """
@@ -84,7 +85,8 @@ def output_maps(image: np.ndarray, maps: dict, gt: dict, pred: dict, d_max: floa
     fig.colorbar(_show_frame(axes[0], image), ax=axes[0], fraction=0.046, pad=0.04, label="pixel value (0-255)")
     led = "on, facing the camera" if gt["led"] and gt["led_seen"] else ("on, hidden" if gt["led"] else "off")
     axes[0].set_title(f"frame: d {gt['d']:.2f} m, LED {led}", fontsize=10)
-    panels = [("P", "position map P", "P (0-1)", 0.0, 1.0, "viridis"),
+    peak = max(float(maps["P"].max()), 1e-6)  # P is drawn up to its peak: the weak background shows
+    panels = [("P", f"position map P (peak {peak:.2f})", "P (0 to its peak)", 0.0, peak, "viridis"),
               ("D", f"depth map D, decoded d {pred['d']:.2f} m", "D (m)", 0.0, d_max, "magma"),
               ("L", f"LED map L, decoded LED score {pred['led']:.2f}", "L (0-1)", 0.0, 1.0, "cividis")]
     for ax, (key, name, unit, lo, hi, cmap) in zip(axes[1:], panels):

@@ -29,11 +29,12 @@ def _scatter(pred: dict, gt: dict, mask: np.ndarray, metrics: dict, title: str) 
         y, p = np.asarray(gt[k])[mask], np.asarray(pred[k])[mask]
         ax.scatter(y, p, s=3, alpha=0.4, linewidths=0)
         lo, hi = (float(min(y.min(), p.min())), float(max(y.max(), p.max()))) if y.size else (0.0, 1.0)
-        ax.plot([lo, hi], [lo, hi], color="k", lw=1, ls="--")
+        ax.plot([lo, hi], [lo, hi], color="k", lw=1, ls="--", label="predicted = ground truth")
+        ax.legend(loc="upper left", fontsize=8)
         ax.set_xlabel(f"ground truth {k} ({UNITS[k]})")
         ax.set_ylabel(f"predicted {k} ({UNITS[k]})")
         ax.set_title(f"{k}: R2 {metrics[k]['r2']:.3f}, Pearson {metrics[k]['pearson']:.3f}")
-    fig.suptitle(title)
+    fig.suptitle(f"{title}: {int(mask.sum())} frames with the target in view")
     fig.tight_layout()
     return fig
 

@@ -5,18 +5,17 @@ The fake-quant network runs in float64, where every intermediate is an integer b
 it must agree with the simulator on every element (the brief asks for <= 1 LSB and >= 99 %
 identical; exact equality is asserted, and the looser numbers too, so a failure says how far).
 """
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
 
 from d2d_deploy import sim
 from d2d_deploy.models import FCNN, decode_maps, load_checkpoint
+from d2d_deploy.models.pretrained import FCNN_CHECKPOINT
 from d2d_deploy.quant import quantize_model
 from d2d_deploy.testnets import TEST_NETWORKS
 
-TRAINED = Path(__file__).resolve().parents[1] / "bench" / "out" / "fcnn.pt"
+TRAINED = FCNN_CHECKPOINT  # the trained FCNN shipped with the package
 
 
 def adversarial(h: int, w: int, c: int) -> np.ndarray:
@@ -147,7 +146,6 @@ def test_other_calibration_methods_stay_exact(method):
     _compare(sim.simulate(result.graph, frames), result.qnet.run_int(frames))
 
 
-@pytest.mark.skipif(not TRAINED.exists(), reason="no trained checkpoint at bench/out/fcnn.pt")
 def test_trained_fcnn_fake_quant_equals_the_simulator():
     from d2d_deploy.data import render_frames
 
