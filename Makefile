@@ -16,9 +16,9 @@ CHECKPOINT ?= $(PRETRAINED)
 DEMO   := demo_out
 TRAIN  := build/train-demo
 
-.PHONY: setup venv system-python system-host system-rv32 test test-fast demo train-demo host-test budget clean
+.PHONY: setup venv system-python system-host system-all test test-fast demo train-demo host-test budget clean
 
-setup: system-host system-rv32 venv
+setup: system-all venv
 
 venv: $(STAMP)
 
@@ -30,8 +30,12 @@ $(STAMP): pyproject.toml | system-python
 	touch $@
 
 # System packages (installed when root, else the exact apt-get command and exit 1): tools/check_system.sh
-system-python system-host system-rv32:
-	@$(CHECK) $(@:system-%=%)
+system-python:
+	@$(CHECK) python
+system-host:
+	@$(CHECK) python host
+system-all:
+	@$(CHECK) python host rv32
 
 # The whole suite.
 test: setup

@@ -35,9 +35,9 @@ def fake_user_bin(tmp_path: Path) -> Path:
     return bin_dir
 
 
-def run_check(tmp_path, what: str, **env) -> subprocess.CompletedProcess:
+def run_check(tmp_path, *groups: str, **env) -> subprocess.CompletedProcess:
     full_env = {"PATH": str(fake_user_bin(tmp_path)), "PYTHON": sys.executable, **env}
-    return subprocess.run(["/bin/sh", str(CHECK), what], capture_output=True, text=True, env=full_env)
+    return subprocess.run(["/bin/sh", str(CHECK), *groups], capture_output=True, text=True, env=full_env)
 
 
 @pytest.mark.parametrize("what, packages", [
@@ -49,6 +49,12 @@ def test_check_system_as_user_prints_the_apt_command_and_stops(tmp_path, what, p
     assert result.returncode == 1, result.stderr
     assert result.stdout == ""  # nothing was installed or attempted
     assert f"sudo apt-get update && sudo apt-get install -y --no-install-recommends {packages}\n" in result.stderr
+
+
+def test_check_system_reports_every_group_at_once(tmp_path):
+    result = run_check(tmp_path, "python", "host", "rv32")
+    assert result.returncode == 1 and "(for: python host rv32)" in result.stderr
+    assert ("--no-install-recommends gcc make gcc-riscv64-unknown-elf qemu-system-misc\n") in result.stderr
 
 
 def test_check_system_python_without_ensurepip_names_python3_venv(tmp_path):

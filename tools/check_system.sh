@@ -1,8 +1,9 @@
 #!/bin/sh
-# What `make setup` needs from the system, checked before anything is built:
-#   tools/check_system.sh python   Python >= pyproject's requires-python, with venv and ensurepip
-#   tools/check_system.sh host     gcc and make (the host build of the generated C)
-#   tools/check_system.sh rv32     RISC-V cross gcc, picolibc, QEMU (the rv32 build)
+# What `make setup` needs from the system, checked before anything is built, by group
+# (tools/check_system.sh GROUP..., all missing packages of all groups reported at once):
+#   python   Python >= pyproject's requires-python, with venv and ensurepip
+#   host     gcc and make (the host build of the generated C)
+#   rv32     RISC-V cross gcc, picolibc, QEMU (the rv32 build)
 # A missing Debian package is installed with apt-get --no-install-recommends when this runs as
 # root (CI, a container). Otherwise nothing is installed: it prints the exact command to run
 # and exits 1. It never calls sudo. PYTHON names the interpreter (default python3).
@@ -19,8 +20,9 @@ need() { # need PACKAGE PROBE...: PACKAGE is missing unless the probe command su
 probe() {
   case $1 in
     python)
+      before=$missing
       need python3 command -v "$PYTHON"
-      if [ -z "$missing" ]; then
+      if [ "$missing" = "$before" ]; then  # there is a Python to ask
         floor=$(sed -n 's/^requires-python *= *">=\([0-9.]*\)".*/\1/p' pyproject.toml)
         if ! "$PYTHON" -c "import sys; sys.exit(sys.version_info < tuple(map(int, '$floor'.split('.'))))"; then
           echo "error: $PYTHON is Python $("$PYTHON" -c 'import platform; print(platform.python_version())'), d2d-deploy needs >= $floor:" \
@@ -37,14 +39,19 @@ probe() {
       need picolibc-riscv64-unknown-elf test -d /usr/lib/picolibc/riscv64-unknown-elf
       need qemu-system-misc command -v qemu-system-riscv32 ;;
     *)
-      echo "usage: $0 python|host|rv32" >&2; exit 2 ;;
+      echo "usage: $0 python|host|rv32..." >&2; exit 2 ;;
   esac
 }
 
-probe "$1"
+probe_all() {
+  for group in "$@"; do probe "$group"; done
+}
+
+[ $# -gt 0 ] || probe usage
+probe_all "$@"
 [ -z "$missing" ] && exit 0
 if [ "$(id -u)" != 0 ]; then
-  echo "error: missing system packages:$missing ($1). Install them, then run make again:" >&2
+  echo "error: missing system packages:$missing (for: $*). Install them, then run make again:" >&2
   echo "  sudo apt-get update && sudo apt-get install -y --no-install-recommends$missing" >&2
   exit 1
 fi
@@ -53,7 +60,7 @@ apt-get update -qq
 DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $missing
 wanted=$missing
 missing=""
-probe "$1"
+probe_all "$@"
 if [ -n "$missing" ]; then
   echo "error: installed$wanted, but still missing:$missing (see the probes in $0)" >&2
   exit 1
