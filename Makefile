@@ -66,7 +66,7 @@ demo: system-host venv
 	else echo "verify gvsoc: not run: this d2d-deploy has no gvsoc backend"; fi
 	@echo "demo done: pictures in $(DEMO)/plots, generated GAP8 project in $(DEMO)/gap8"
 
-# Trains the FCNN as the shipped one was trained (README, "The shipped FCNN"; 20-35 min on one
+# Trains the FCNN as the shipped one was trained (README, "The shipped FCNN"; 17-35 min on one
 # thread), evaluates it, and writes it with its provenance to $(TRAIN)/pretrained.
 # Then: make demo CHECKPOINT=$(TRAIN)/pretrained/fcnn.pt
 train-demo: venv
@@ -74,7 +74,8 @@ train-demo: venv
 	$(CLI) synth --n 8000 --seed 1 --out $(TRAIN)/train.h5 --val-frac 0.05
 	$(CLI) synth --n 2000 --seed 2 --out $(TRAIN)/test.h5
 	$(CLI) train --arch fcnn --data $(TRAIN)/train.h5 --epochs 15 --batch 32 --lr 0.01 --seed 0 --threads 1 --out $(TRAIN)/fcnn.pt
-	$(CLI) evaluate --checkpoint $(TRAIN)/fcnn.pt --data $(TRAIN)/test.h5 --json $(TRAIN)/fcnn_metrics.json | tee $(TRAIN)/eval.log
+	$(CLI) evaluate --checkpoint $(TRAIN)/fcnn.pt --data $(TRAIN)/test.h5 --json $(TRAIN)/fcnn_metrics.json > $(TRAIN)/eval.log
+	cat $(TRAIN)/eval.log
 	$(PY) tools/ship_checkpoint.py --checkpoint $(TRAIN)/fcnn.pt --train-data $(TRAIN)/train.h5 \
 	    --test-data $(TRAIN)/test.h5 --metrics $(TRAIN)/fcnn_metrics.json --eval-log $(TRAIN)/eval.log \
 	    --commit "$$(git rev-parse --short HEAD)" --out $(TRAIN)/pretrained
