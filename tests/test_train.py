@@ -7,6 +7,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 import torch
 
 from d2d_deploy.data import D2DDataset, save_dataset
@@ -147,6 +148,7 @@ def fixed_loss(model, ds):
         return fcnn_loss(model.eval()(frames_to_input(ds.image)), torch.from_numpy(maps)).item()
 
 
+@pytest.mark.slow  # 15-30 s of training: `make test` runs it, `make test-fast` not
 def test_tiny_fcnn_training_lowers_the_loss_and_is_reproducible():
     ds = toy_dataset(64, seed=0)
     torch.manual_seed(0)
@@ -163,6 +165,7 @@ def test_tiny_fcnn_training_lowers_the_loss_and_is_reproducible():
     assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
 
 
+@pytest.mark.slow  # 15-30 s of training: `make test` runs it, `make test-fast` not
 def test_tiny_frontnet_training_lowers_the_loss():
     ds = toy_dataset(64, seed=1)
     _, history = train_model("frontnet", ds, 4, batch=8, seed=0, progress=False)
