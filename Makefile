@@ -11,7 +11,7 @@ CHECK  := PYTHON=$(PYTHON) sh tools/check_system.sh
 TORCH     ?= torch==2.13.0
 TORCH_PIP ?=
 # the FCNN shipped with the package (provenance: fcnn.provenance.json beside it)
-PRETRAINED := d2d_deploy/models/pretrained/fcnn.pt
+PRETRAINED := d2d_drone/models/pretrained/fcnn.pt
 CHECKPOINT ?= $(PRETRAINED)
 DEMO   := demo_out
 TRAIN  := build/train-demo
@@ -85,7 +85,7 @@ train-demo: venv
 HT := build/host-test
 host-test: setup
 	mkdir -p $(HT)
-	$(CLI) quantize --model d2d_deploy.models.fcnn:FCNN --calib random --calib-frames 16 --seed 0 --quiet --out $(HT)/fcnn.q.onnx
+	$(CLI) quantize --model d2d_drone.models.fcnn:FCNN --calib random --calib-frames 16 --seed 0 --quiet --out $(HT)/fcnn.q.onnx
 	$(CLI) codegen $(HT)/fcnn.q.onnx --target gap8 --out $(HT)/gap8
 	$(CLI) verify $(HT)/fcnn.q.onnx --build $(HT)/gap8 --backend host --inputs 32
 	$(CLI) verify $(HT)/fcnn.q.onnx --build $(HT)/gap8 --backend rv32 --inputs 2 --json $(HT)/verify_rv32.json
@@ -93,7 +93,7 @@ host-test: setup
 # The L2 budget check CI enforces: the FCNN (random init) must fit the GAP8 preset.
 budget: setup
 	mkdir -p build/budget
-	$(CLI) quantize --model d2d_deploy.models.fcnn:FCNN --calib random --calib-frames 8 --seed 0 --quiet --out build/budget/fcnn.q.onnx
+	$(CLI) quantize --model d2d_drone.models.fcnn:FCNN --calib random --calib-frames 8 --seed 0 --quiet --out build/budget/fcnn.q.onnx
 	$(CLI) report build/budget/fcnn.q.onnx --target gap8 --json build/budget/report.json
 
 clean:

@@ -98,7 +98,7 @@ def test_without_torch_help_lists_every_command_and_torch_commands_say_how_to_in
     for command in ("info", "train", "evaluate", "quantize", "report", "codegen", "verify"):
         assert f"  {command} " in listing.stdout
     for args in (("train", "--arch", "fcnn"), ("info",), ("quantize", "--calib", "random", "--out", "x.onnx",
-                                                          "--model", "d2d_deploy.models.fcnn:FCNN")):
+                                                          "--model", "d2d_drone.models.fcnn:FCNN")):
         result = d2d_without_torch(*args)
         assert result.returncode == 2, result.stderr
         assert result.stderr.startswith(f"error: `d2d-deploy {args[0]}` needs torch") and "Traceback" not in result.stderr
@@ -108,7 +108,7 @@ def test_without_torch_help_lists_every_command_and_torch_commands_say_how_to_in
 @pytest.fixture(scope="module")
 def random_fcnn_onnx(tmp_path_factory):
     path = tmp_path_factory.mktemp("fcnn") / "fcnn.q.onnx"
-    subprocess.run([sys.executable, "-m", "d2d_deploy", "quantize", "--model", "d2d_deploy.models.fcnn:FCNN",
+    subprocess.run([sys.executable, "-m", "d2d_deploy", "quantize", "--model", "d2d_drone.models.fcnn:FCNN",
                     "--calib", "random", "--calib-frames", "4", "--quiet", "--out", str(path)], check=True,
                    capture_output=True)
     return path

@@ -13,9 +13,9 @@ import pytest
 from matplotlib.image import imread
 
 from cli_runner import run_cli
-from d2d_deploy import pictures
-from d2d_deploy.data import save_dataset
-from d2d_deploy.models import build_model, save_checkpoint
+from d2d_drone import pictures
+from d2d_drone.data import save_dataset
+from d2d_drone.models import build_model, save_checkpoint
 from test_train import toy_dataset
 
 

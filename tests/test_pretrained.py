@@ -1,4 +1,4 @@
-"""The FCNN shipped in d2d_deploy/models/pretrained: small, traceable, and as good as the README says.
+"""The FCNN shipped in d2d_drone/models/pretrained: small, traceable, and as good as the README says.
 
 The README gives R2 u 0.852, v 0.850, d 0.610 and LED AUC 0.922 (LED side in view) on the
 2,000-frame seed-2 test set. Here the checkpoint is scored on a freshly rendered set:
@@ -18,10 +18,10 @@ import json
 import pytest
 import torch
 
-from d2d_deploy.data import render_frames
-from d2d_deploy.models import count_params, load_checkpoint
-from d2d_deploy.models.pretrained import FCNN_CHECKPOINT, FCNN_PROVENANCE
-from d2d_deploy.train import evaluate_dataset
+from d2d_drone.data import render_frames
+from d2d_drone.models import count_params, load_checkpoint
+from d2d_drone.models.pretrained import FCNN_CHECKPOINT, FCNN_PROVENANCE
+from d2d_drone.train import evaluate_dataset
 
 N_FRAMES = 1000
 README = {"u": 0.852, "v": 0.850, "d": 0.610, "led_auc_visible": 0.922}  # README, Results: Training

@@ -10,10 +10,10 @@ import pytest
 import torch
 
 from d2d_deploy import sim
-from d2d_deploy.models import FCNN, decode_maps, load_checkpoint
-from d2d_deploy.models.pretrained import FCNN_CHECKPOINT
+from d2d_drone.models import FCNN, decode_maps, load_checkpoint
+from d2d_drone.models.pretrained import FCNN_CHECKPOINT
 from d2d_deploy.quant import quantize_model
-from d2d_deploy.testnets import TEST_NETWORKS
+from testnets import TEST_NETWORKS
 
 TRAINED = FCNN_CHECKPOINT  # the trained FCNN shipped with the package
 
@@ -83,7 +83,7 @@ def _fcnn_with_bn_stats(frames: np.ndarray) -> FCNN:
 
 @pytest.fixture(scope="module")
 def fcnn_case():
-    from d2d_deploy.data import render_frames
+    from d2d_drone.data import render_frames
 
     calib = render_frames(32, seed=5, progress=False).image
     test = render_frames(64, seed=6, progress=False).image
@@ -147,7 +147,7 @@ def test_other_calibration_methods_stay_exact(method):
 
 
 def test_trained_fcnn_fake_quant_equals_the_simulator():
-    from d2d_deploy.data import render_frames
+    from d2d_drone.data import render_frames
 
     frames = render_frames(64, seed=8, progress=False).image
     result = quantize_model(load_checkpoint(TRAINED), frames[:32], progress=False)

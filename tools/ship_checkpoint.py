@@ -2,7 +2,7 @@
 
     python tools/ship_checkpoint.py --checkpoint fcnn.pt --train-data train.h5 --test-data test.h5 \
         --metrics fcnn_metrics.json --eval-log eval.log --commit 92f45d0 [--time-log train.time] \
-        --out d2d_deploy/models/pretrained
+        --out d2d_drone/models/pretrained
 
 fcnn.pt keeps only what `load_checkpoint` reads (arch, config, state_dict); `train` writes no
 optimizer state, and its per-epoch history moves to the provenance. fcnn.provenance.json holds
@@ -22,7 +22,7 @@ import h5py
 import torch
 
 from d2d_deploy.atomic import write_bytes_atomic, write_json_atomic
-from d2d_deploy.models import load_checkpoint
+from d2d_drone.models import load_checkpoint
 
 KEPT = ("arch", "config", "state_dict")
 TIME_FIELDS = {"Elapsed (wall clock) time (h:mm:ss or m:ss)": "wall", "User time (seconds)": "user_s",
