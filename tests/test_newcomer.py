@@ -51,6 +51,21 @@ def test_check_system_as_user_prints_the_apt_command_and_stops(tmp_path, what, p
     assert f"sudo apt-get update && sudo apt-get install -y --no-install-recommends {packages}\n" in result.stderr
 
 
+def test_check_system_as_root_installs_with_apt_without_recommends(tmp_path):
+    """As root the script runs apt-get itself (a stub here that logs its arguments and installs
+    nothing, so the re-probe still fails and says so)."""
+    bin_dir = fake_user_bin(tmp_path)
+    (bin_dir / "id").write_text("#!/bin/sh\necho 0\n")
+    log = tmp_path / "apt.log"
+    (bin_dir / "apt-get").write_text(f"#!/bin/sh\necho \"$*\" >> {log}\n")
+    (bin_dir / "apt-get").chmod(0o755)
+    result = subprocess.run(["/bin/sh", str(CHECK), "host"], capture_output=True, text=True,
+                            env={"PATH": str(bin_dir), "PYTHON": sys.executable})
+    assert log.read_text().splitlines() == ["update -qq", "install -y -qq --no-install-recommends gcc make"]
+    assert result.stdout == "installing system packages: gcc make\n"
+    assert result.returncode == 1 and "but still missing: gcc make" in result.stderr
+
+
 def test_check_system_reports_every_group_at_once(tmp_path):
     result = run_check(tmp_path, "python", "host", "rv32")
     assert result.returncode == 1 and "(for: python host rv32)" in result.stderr
