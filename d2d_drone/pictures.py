@@ -4,8 +4,8 @@ frames_grid.png: GRID_FRAMES test frames in which the target is in view (the fir
 file, in order), each with the ground-truth position, the float FCNN's prediction and, given
 the integer graph, the int8 prediction marked, and the distances written above it.
 output_maps.png: one frame and the FCNN's position, depth and LED maps (float network), drawn
-in image pixels; P's colour scale ends at its peak, so that the weak cells away from the target,
-which pull the barycenter (the decoded position) towards the centre, can be seen. The frame is the first in-view one whose LED is on and on the side facing the
+in image pixels; P's colour scale ends at its peak, so that the weaker cells away from the
+target, which pull the barycenter (the decoded position), can be seen. The frame is the first in-view one whose LED is on and on the side facing the
 camera, so that the LED map has something to show (else the first in-view frame).
 The int8 predictions are the integer graph's own decode (d2d_drone/accuracy.py).
 """
