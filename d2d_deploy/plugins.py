@@ -12,7 +12,7 @@ declares, in its distribution's metadata (pyproject `[project.entry-points."<gro
   the flag that needs it.
 
 d2d_drone (the nano-drone task in this repository) registers synth/train/evaluate/info and
-all four hooks.
+all five hooks.
 """
 from __future__ import annotations
 
@@ -26,7 +26,10 @@ HOOKS = {
     "load_checkpoint": "(path, expect_arch: str | None) -> torch nn.Module in eval mode, with input_shape",
     "load_dataset": "(path, split: int | None = None, max_frames: int | None = None) -> dataset: .image uint8 "
                     "[N, H, W] or [N, H, W, C], len(), .subset(indices)",
-    "train_qat": "(qnet, data, epochs: int, lr: float, frames: int | None, seed: int, progress: bool) -> history",
+    "training_frames": "(data: path or dataset, checkpoint: path | None) -> (dataset of the frames the checkpoint "
+                       "was trained on, in file order; str saying how they were chosen)",
+    "train_qat": "(qnet, data, epochs: int, lr: float, frames: int | None, seed: int, progress: bool, "
+                 "checkpoint: path | None = None) -> history",
     "accuracy_table": "(float_model, graphs: {label: IntGraph}, data, max_frames: int | None, progress: bool) -> dict",
 }
 

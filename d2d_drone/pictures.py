@@ -7,7 +7,7 @@ output_maps.png: one frame and the FCNN's position, depth and LED maps (float ne
 in image pixels; P's colour scale ends at its peak, so that the weaker cells away from the
 target, which pull the barycenter (the decoded position), can be seen. The frame is the first in-view one whose LED is on and on the side facing the
 camera, so that the LED map has something to show (else the first in-view frame).
-The int8 predictions are the integer graph's own decode (d2d_drone/accuracy.py).
+The int8 predictions are the integer graph's own decode output, simulated (d2d_drone/accuracy.py int8_run).
 """
 from __future__ import annotations
 
@@ -127,9 +127,10 @@ def write_pictures(checkpoint: str | Path, data: str | Path, out_dir: str | Path
     preds = {"float": _float_outputs(model, ds.image[shown])}
     if int8_model is not None:
         from d2d_deploy.onnx_io import read_onnx
-        from d2d_drone.accuracy import int8_predict
+        from d2d_deploy.quant.int_decode import decode_units
+        from d2d_drone.accuracy import int8_run
 
-        preds["int8"] = int8_predict(read_onnx(int8_model), ds.image[shown], progress=False)
+        preds["int8"] = decode_units(int8_run(read_onnx(int8_model), ds.image[shown], progress=False)[0])
     name = f"{model.arch} on {Path(data).name}"
     figures = {"frames_grid.png": frames_grid(ds.image[shown], shown, gt, preds, name)}
 
