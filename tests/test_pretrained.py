@@ -40,7 +40,8 @@ def test_shipped_checkpoint_is_small_and_only_the_model(provenance):
     assert len(data) < 64 * 1024
     assert hashlib.sha256(data).hexdigest() == provenance["sha256"]  # the provenance is this file's
     ckpt = torch.load(FCNN_CHECKPOINT, map_location="cpu", weights_only=True)
-    assert sorted(ckpt) == ["arch", "config", "state_dict"]
+    assert sorted(ckpt) == ["arch", "config", "state_dict", "train"]
+    assert ckpt["train"] == {"val_frac": 0.0, "seed": 0}  # the training split calibration reads
     model = load_checkpoint(FCNN_CHECKPOINT, expect_arch="fcnn")
     assert count_params(model)["conv_weights"] == 7528
 

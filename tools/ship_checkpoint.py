@@ -4,8 +4,9 @@
         --metrics fcnn_metrics.json --eval-log eval.log --commit 92f45d0 [--time-log train.time] \
         --out d2d_drone/models/pretrained
 
-fcnn.pt keeps only what `load_checkpoint` reads (arch, config, state_dict); `train` writes no
-optimizer state, and its per-epoch history moves to the provenance. fcnn.provenance.json holds
+fcnn.pt keeps only what `load_checkpoint` reads (arch, config, state_dict) and, under "train", the
+training split (val_frac, seed) that calibration and QAT read (d2d_drone/training_split.py);
+`train` writes no optimizer state, and its per-epoch history moves to the provenance. fcnn.provenance.json holds
 the commands, seeds and data sizes, the repository commit, the training arguments and time
 (and the CPU time from a `/usr/bin/time -v` log, if given), the metrics (`evaluate --json`)
 with the evaluation printout, and the SHA-256 of fcnn.pt. Both files are written atomically.
@@ -25,6 +26,7 @@ from d2d_deploy.atomic import write_bytes_atomic, write_json_atomic
 from d2d_drone.models import load_checkpoint
 
 KEPT = ("arch", "config", "state_dict")
+KEPT_TRAIN = ("val_frac", "seed")  # the training split, for training_split.split_of_checkpoint
 TIME_FIELDS = {"Elapsed (wall clock) time (h:mm:ss or m:ss)": "wall", "User time (seconds)": "user_s",
                "System time (seconds)": "system_s", "Percent of CPU this job got": "cpu_percent",
                "Maximum resident set size (kbytes)": "max_rss_kb"}
@@ -71,7 +73,7 @@ def main() -> None:
     full = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
     info = full["train"]
     buffer = io.BytesIO()
-    torch.save({k: full[k] for k in KEPT}, buffer)
+    torch.save({**{k: full[k] for k in KEPT}, "train": {k: info[k] for k in KEPT_TRAIN}}, buffer)
     data = buffer.getvalue()
     train, test = dataset_facts(args.train_data), dataset_facts(args.test_data)
     metrics = json.loads(args.metrics.read_text())["metrics"]
