@@ -16,7 +16,27 @@ CHECKPOINT ?= $(PRETRAINED)
 DEMO   := demo_out
 TRAIN  := build/train-demo
 
-.PHONY: setup venv system-python system-host system-all test test-fast demo train-demo host-test budget clean
+.PHONY: setup venv system-python system-host system-all test test-fast demo train-demo host-test budget clean gvsoc
+
+# GVSoC (GreenWaves' GAP8 virtual platform) for the gvsoc verify rung: built once into
+# ~/.cache/d2d-deploy by tools/build_gvsoc.sh from $(SHARED)/third_party/gap_sdk, or taken
+# from a user's GAP SDK ($$GAP_SDK_HOME). GVSOC_RUNG prints the launcher path when GVSoC is
+# available (building it if needed), nothing when neither source is there (an error under CI).
+SHARED ?= ../shared
+GVSOC_TARBALL := $(wildcard $(SHARED)/third_party/gap_sdk/gap_sdk-*-gvsoc-subset.tar.xz)
+define GVSOC_RUNG
+if [ -n "$$GAP_SDK_HOME" ] || [ -n "$(GVSOC_TARBALL)" ]; then \
+  cache=$$(D2D_SHARED=$(SHARED) nice tools/build_gvsoc.sh) || exit 1; \
+  export D2D_GVSOC_RUN=$$cache/bin/gvsoc-run; \
+elif [ "$$CI" = true ]; then \
+  echo "error: gvsoc rung: no $(SHARED)/third_party/gap_sdk and GAP_SDK_HOME unset (CI must run it)" >&2; exit 1; \
+else \
+  echo "gvsoc rung not run: no $(SHARED)/third_party/gap_sdk and GAP_SDK_HOME unset"; \
+fi
+endef
+
+gvsoc:
+	@$(GVSOC_RUNG); [ -n "$$D2D_GVSOC_RUN" ] && echo "GVSoC: $$D2D_GVSOC_RUN" || true
 
 setup: system-all venv
 
@@ -39,7 +59,7 @@ system-all:
 
 # The whole suite.
 test: setup
-	$(PY) -m pytest
+	@$(GVSOC_RUNG); $(PY) -m pytest
 
 # The edit loop: the suite without the slow end-to-end and the cross-compile (QEMU) tests.
 test-fast: system-host venv
@@ -47,7 +67,7 @@ test-fast: system-host venv
 
 # The shipped FCNN end to end (README, "make demo"): render the README's test set (2,000 frames,
 # seed 2), quantize (float vs int8 table on its first 400 frames), evaluate on all of it with
-# the pictures, report, codegen, verify the generated C on the host (and on GVSoC once there).
+# the pictures, report, codegen, verify the generated C on the host (and on GVSoC where built).
 demo: system-host venv
 	mkdir -p $(DEMO)
 	$(CLI) synth --n 2000 --seed 2 --out $(DEMO)/test.h5
@@ -60,10 +80,11 @@ demo: system-host venv
 	    --plan $(DEMO)/plan.json --plots $(DEMO)/plots
 	$(CLI) codegen $(DEMO)/fcnn.q.onnx --target gap8 --plan $(DEMO)/plan.json --out $(DEMO)/gap8
 	$(CLI) verify $(DEMO)/fcnn.q.onnx --build $(DEMO)/gap8 --backend host --inputs 8 --data $(DEMO)/test.h5
-	@# GVSoC rung (issue 10): runs once `verify` has the gvsoc backend; until then one line says so.
-	@if $(CLI) verify --help | grep -q 'gvsoc'; then \
-	  $(CLI) verify $(DEMO)/fcnn.q.onnx --build $(DEMO)/gap8 --backend gvsoc --inputs 2 --data $(DEMO)/test.h5; \
-	else echo "verify gvsoc: not run: this d2d-deploy has no gvsoc backend"; fi
+	@# GVSoC rung where GVSoC is built already (the demo never builds it: `make gvsoc`, once, ~10 min)
+	@if cache=$$(D2D_GVSOC_QUERY=1 D2D_SHARED=$(SHARED) tools/build_gvsoc.sh 2>/dev/null); then \
+	  D2D_GVSOC_RUN=$$cache/bin/gvsoc-run $(CLI) verify $(DEMO)/fcnn.q.onnx --build $(DEMO)/gap8 --backend gvsoc \
+	      --inputs 2 --data $(DEMO)/test.h5; \
+	else echo "verify gvsoc: not run: GVSoC is not built here (make gvsoc builds it once, about 10 min)"; fi
 	@echo "demo done: pictures in $(DEMO)/plots, generated GAP8 project in $(DEMO)/gap8"
 
 # Trains the FCNN as the shipped one was trained (README, "The shipped FCNN"; 17-35 min on one
@@ -80,8 +101,9 @@ train-demo: venv
 	    --test-data $(TRAIN)/test.h5 --metrics $(TRAIN)/fcnn_metrics.json --eval-log $(TRAIN)/eval.log \
 	    --commit "$$(git rev-parse --short HEAD)" --out $(TRAIN)/pretrained
 
-# Rungs 4 and 5 on the FCNN: generated C on the host (ASan+UBSan, 32 frames) and on RV32
-# under QEMU (2 frames), every layer bit-exact against the numpy simulator.
+# Rungs 4, 5 and 6 on the FCNN: generated C on the host (ASan+UBSan, 32 frames), on RV32
+# under QEMU (2 frames) and bare metal on GVSoC gap8_revc (2 frames, 8 cores, cluster DMA,
+# Xpulp), every layer bit-exact against the numpy simulator.
 HT := build/host-test
 host-test: setup
 	mkdir -p $(HT)
@@ -89,6 +111,8 @@ host-test: setup
 	$(CLI) codegen $(HT)/fcnn.q.onnx --target gap8 --out $(HT)/gap8
 	$(CLI) verify $(HT)/fcnn.q.onnx --build $(HT)/gap8 --backend host --inputs 32
 	$(CLI) verify $(HT)/fcnn.q.onnx --build $(HT)/gap8 --backend rv32 --inputs 2 --json $(HT)/verify_rv32.json
+	@$(GVSOC_RUNG); if [ -n "$$D2D_GVSOC_RUN" ]; then \
+	  $(CLI) verify $(HT)/fcnn.q.onnx --build $(HT)/gap8 --backend gvsoc --inputs 2 --json $(HT)/verify_gvsoc.json; fi
 
 # The L2 budget check CI enforces: the FCNN (random init) must fit the GAP8 preset.
 budget: setup

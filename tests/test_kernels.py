@@ -6,7 +6,8 @@ sizes, padding on each edge, a tile's output channels as a sub-range of a bigger
 in_c not a multiple of 4, 1/2/3/8 cores, both input signedness variants, uint8 / int8 / narrow
 clamp ranges. The expected bytes come from d2d_deploy.sim (the golden integer semantics), never
 from the C. The same cases also run through the Xpulp SIMD code path (built on the host with
-ASan and tests/kernel_harness/xpulp_emul.h standing in for the GAP8 builtins). The runtime's
+ASan; d2d_deploy/gap8_runtime/include/d2d_xpulp.h then uses its host emulation of the instructions,
+which keeps signed and unsigned lanes apart). The runtime's
 host backend (DMA, L1, fork) is checked, including that ASan catches a write past an L1
 allocation; @pytest.mark.cross runs conv tiles and the runtime on rv32 under QEMU.
 """
@@ -27,11 +28,11 @@ from d2d_deploy.ir import Layer, conv_out_size
 
 HARNESS = Path(__file__).parent / "kernel_harness"
 HOST_FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsanitize=address,undefined",
-              "-fno-sanitize-recover=all"]
+              "-fno-sanitize-recover=all", *runtime_build.RUNTIME_DEFINES]
 # the Xpulp-path build checks loop logic and bounds: ASan only (UBSan's overflow checks of the
 # whole kernel file again would double the suite's compile time for no new coverage)
 XPULP_FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-fsanitize=address", "-DD2D_USE_XPULP",
-               "-fno-strict-aliasing", "-include", str(HARNESS / "xpulp_emul.h")]
+               *runtime_build.RUNTIME_DEFINES, "-fno-strict-aliasing"]
 KERNEL_IDS = {
     "d2d_conv2d_u8_s8": 0, "d2d_conv2d_s8_s8": 1, "d2d_conv1x1_u8_s8": 2, "d2d_conv1x1_s8_s8": 3,
     "d2d_conv2d_c1_u8_s8": 4, "d2d_conv2d_c1_s8_s8": 5, "d2d_dwconv2d_u8_s8": 6, "d2d_dwconv2d_s8_s8": 7,
@@ -338,7 +339,7 @@ def host_drivers(tmp_path_factory) -> dict[str, Path]:
     tmp = tmp_path_factory.mktemp("kernels_host")
     sources = runtime_build.runtime_sources("host") + [HARNESS / "kernel_driver.c"]
     simd = [p for p in sources if "D2D_USE_XPULP" in p.read_text()]
-    assert {p.name for p in simd} == {"d2d_conv.c", "d2d_linear.c"}, "Xpulp paths moved: update this test"
+    assert {p.name for p in simd} == {"d2d_conv.c", "d2d_conv_plane.c", "d2d_linear.c"}, "Xpulp paths moved: update this test"
     objects = compile_objects("gcc", [(p, XPULP_FLAGS, tmp / "xpulp" / f"{p.stem}.o") for p in simd]
                               + [(p, HOST_FLAGS, tmp / "portable" / f"{p.stem}.o") for p in sources])
     xpulp, portable = objects[:len(simd)], objects[len(simd):]
@@ -401,6 +402,8 @@ def test_host_runtime_dma_l1_fork(runtime_driver_host):
     ("past_block", "AddressSanitizer: heap-buffer-overflow"),  # past the exactly-sized L1 block
     ("wait_unissued", "d2d_dma_wait: job"),
     ("dma_too_big", "70000 bytes is outside 1..65535 bytes"),
+    ("too_many_outstanding", "a transfer beyond the 16 outstanding ones the DMA has counters for"),
+    ("reuse_before_wait", "reused before its wait"),
 ])
 def test_host_runtime_catches_misuse(runtime_driver_host, mode, message):
     res = subprocess.run([str(runtime_driver_host), mode], capture_output=True, text=True, timeout=60)
