@@ -10,12 +10,9 @@ import pytest
 import torch
 
 from d2d_deploy import sim
-from d2d_drone.models import FCNN, decode_maps, load_checkpoint
-from d2d_drone.models.pretrained import FCNN_CHECKPOINT
+from d2d_drone.models import FCNN, decode_maps
 from d2d_deploy.quant import quantize_model
 from testnets import TEST_NETWORKS
-
-TRAINED = FCNN_CHECKPOINT  # the trained FCNN shipped with the package
 
 
 def adversarial(h: int, w: int, c: int) -> np.ndarray:
@@ -147,10 +144,17 @@ def test_other_calibration_methods_stay_exact(method):
 
 
 def test_trained_fcnn_fake_quant_equals_the_simulator():
+    """Trained weights (not random init), in CI: a small FCNN trained here for 3 epochs on 96
+    rendered frames, so its BN statistics and weight spreads are those of training."""
     from d2d_drone.data import render_frames
+    from d2d_drone.train import train_model
 
-    frames = render_frames(64, seed=8, progress=False).image
-    result = quantize_model(load_checkpoint(TRAINED), frames[:32], progress=False)
-    batch = np.concatenate([frames[..., None], adversarial(160, 160, 1)])
+    ds = render_frames(128, seed=8, progress=False)
+    model, history = train_model("fcnn", ds.subset(np.arange(96)), 3, lr=1e-2, batch=16, seed=0,
+                                 config={"width": 0.5}, threads=1, progress=False)
+    assert history[-1]["loss"] < history[0]["loss"]  # it learned: the weights are trained ones
+    frames = ds.image[96:]
+    result = quantize_model(model, frames[:16], progress=False)
+    batch = np.concatenate([frames[16:, ..., None], adversarial(160, 160, 1)])
     _compare(sim.simulate(result.graph, batch), result.qnet.run_int(batch))
     _check_bounds(result, adversarial(160, 160, 1))

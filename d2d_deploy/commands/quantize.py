@@ -13,7 +13,7 @@ from pathlib import Path
 
 import click
 
-from d2d_deploy.atomic import atomic_path, write_json_atomic
+from d2d_deploy.atomic import atomic_path, check_writable, write_json_atomic
 from d2d_deploy.errors import QuantizationError
 
 
@@ -46,7 +46,8 @@ def parse_input_shape(text: str | None) -> tuple[int, int, int] | None:
 @click.option("--qat-frames", type=click.IntRange(min=1), default=None, help="Use only the first N training frames.")
 @click.option("--eval-data", type=click.Path(dir_okay=False), help="Test set: add the float vs int8 accuracy table (FCNN).")
 @click.option("--eval-frames", type=click.IntRange(min=1), default=None)
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seeds the random calibration frames, QAT and the random init of a --model factory.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Integer ONNX to write (model.q.onnx).")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), help="quant.json to write.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON instead of text.")
@@ -66,6 +67,8 @@ def quantize(checkpoint, model_spec, arch, input_shape, calib, calib_frames, met
     for flag, path in (("--out", out), ("--report", report_path)):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise QuantizationError(f"{flag} '{path}': directory '{Path(path).parent}' does not exist")
+        if path is not None:
+            check_writable(path, flag)
     result = quantize_model(checkpoint, calib, input_shape=shape, method=method, calib_frames=calib_frames,
                             input_scale=input_scale, qat_epochs=qat_epochs, qat_data=qat_data, qat_lr=qat_lr,
                             qat_frames=qat_frames, seed=seed, model_spec=model_spec, arch=arch,

@@ -46,11 +46,13 @@ def _too_big(layer: Layer, sizes: tuple, terms: dict, buffers, scratch_c, l1_tot
     t = {k: v[i] for k, v in terms.items()}
     shape = "x".join(str(s.ravel()[i[axis]]) for axis, s in enumerate(sizes))
     times = " x2 for double buffering," if buffers[i] == 2 else ""
-    return BudgetError(
+    err = BudgetError(
         f"layer '{layer.name}' needs >= {_kib(l1_total[i])} KiB ({int(l1_total[i]):,} B) of L1 with its smallest tile "
         f"{shape} (input {_kib(t['in_bytes'])} + output {_kib(t['out_bytes'])} + weights {_kib(t['weight_bytes'])} + "
         f"kappa/lambda {_kib(t['kappa_lambda_bytes'])} KiB,{times} + scratch {_kib(scratch_c[i])} KiB); "
         f"budget {_kib(budget)} KiB ({budget:,} B)")
+    err.l1_needed = int(l1_total[i])
+    return err
 
 
 def plan_layer(graph: IntGraph, layer: Layer, target: dict) -> LayerPlan:
@@ -100,9 +102,24 @@ def plan_layer(graph: IntGraph, layer: Layer, target: dict) -> LayerPlan:
 
 
 def plan_network(graph: IntGraph, target: dict) -> NetworkPlan:
-    """Tile every layer and place L2; BudgetError if a layer misses L1 or the network misses L2."""
-    layers = [plan_layer(graph, layer, target) for layer in graph.layers]
-    l2 = plan_l2(graph, target)
+    """Tile every layer and place L2; BudgetError if a layer misses L1 (naming the budget the
+    whole network needs, so one retry suffices) or the network misses L2."""
+    layers, short = [], []
+    for layer in graph.layers:
+        try:
+            layers.append(plan_layer(graph, layer, target))
+        except BudgetError as exc:
+            if not hasattr(exc, "l1_needed"):
+                raise
+            short.append(exc)
+    if short:
+        worst = max(short, key=lambda e: e.l1_needed)
+        err = BudgetError(f"L1 tile budget {target['l1']['tile_budget_bytes']:,} B is too small for {len(short)} of "
+                          f"{len(graph.layers)} layers; the whole network needs >= {worst.l1_needed:,} B (--l1 "
+                          f"{worst.l1_needed}): {worst}")
+        err.l1_needed = worst.l1_needed
+        raise err
+    l2 = plan_l2(graph, target, layers)
     cycles = sum(lp.est["cycles"] for lp in layers)
     macs = sum(layer_macs(graph, layer) for layer in graph.layers)
     fps = {name: op["cluster_mhz"] * 1e6 / cycles for name, op in target["op_points"].items()}
@@ -110,7 +127,7 @@ def plan_network(graph: IntGraph, target: dict) -> NetworkPlan:
            "peak_pct": 100.0 * macs / cycles / cost.peak_macs_per_cycle(target),
            "fps": fps[target["op_point"]], "fps_by_op_point": fps}
     return NetworkPlan(target, layers, l2.buffers, l2.capacity, l2.used, l2.lower_bound, est, graph.name,
-                       l2.code_reserve, l2.weights_bytes, l2.arena_bytes, l2.peak_layer)
+                       l2.code_reserve, l2.weights_bytes, l2.arena_bytes, l2.peak_layer, l2.tables_bytes)
 
 
 def save_plan(plan: NetworkPlan, path: str | Path) -> None:

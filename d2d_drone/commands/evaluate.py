@@ -5,6 +5,7 @@ from pathlib import Path
 
 import click
 
+from d2d_deploy.atomic import check_writable
 from d2d_drone.evaluate import evaluate_checkpoint, render_table, write_json
 from d2d_drone.pictures import write_pictures
 from d2d_drone.plots import write_plots
@@ -27,6 +28,9 @@ def evaluate(checkpoint, data_path, split, max_frames, json_path, plots_dir, int
     """Evaluate a checkpoint: R2/Pearson of u, v, d, image-space error vs the dummy, LED AUC."""
     if int8_model is not None and plots_dir is None:
         raise click.UsageError("--int8 marks the int8 predictions in the frame pictures: it needs --plots")
+    for flag, path, kind in (("--json", json_path, "file"), ("--plots", plots_dir, "dir")):
+        if path is not None:
+            check_writable(path, flag, kind)
     report, pred, gt = evaluate_checkpoint(checkpoint, data_path, split=split, max_frames=max_frames, batch=batch)
     if int8_model is not None and report["arch"] != "fcnn":
         raise click.UsageError(f"--int8: the frame pictures are drawn for the FCNN, the checkpoint is {report['arch']}")
