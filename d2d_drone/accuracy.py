@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from d2d_drone.bootstrap import DEFAULT_LEVEL, DEFAULT_RESAMPLES, paired_differences
 from d2d_deploy.ir import IntGraph
+from d2d_deploy.progress import progress_bar
 from d2d_deploy.quant.int_decode import decode_layer, decode_units, head_grid, integer_decode
 
 DECODES = {
@@ -54,8 +54,8 @@ def int8_run(graph: IntGraph, images: np.ndarray, batch: int = 64, progress: boo
     h, w, c = graph.tensor(graph.input).shape
     frames = fit_frames(images, (c, h, w), "evaluation frames")
     outs, maps = [], []
-    for i in tqdm(range(0, len(frames), batch), desc=f"int8 sim {graph.name}", unit="batch", disable=not progress,
-                  dynamic_ncols=True, mininterval=1.0):
+    for i in progress_bar(range(0, len(frames), batch), desc=f"int8 sim {graph.name}", unit="batch", enabled=progress,
+                          dynamic_ncols=True, mininterval=1.0):
         values = simulate(graph, frames[i:i + batch])
         outs.append(values[decode.output])
         maps.append(values[decode.inputs[0]])

@@ -6,6 +6,7 @@
 # ../shared/GVSOC.md). Idempotent: the stamp file is written last, so a second run returns at
 # once and an interrupted one is resumed (make is incremental). Its stdout is one line, the
 # cache path (everything else goes to stderr; the build log is $CACHE/build.log).
+# D2D_GVSOC_QUERY=1: build nothing; print the cache path and exit 0 if GVSoC is there, else exit 1.
 set -euo pipefail
 exec 3>&1 1>&2
 VERSION=a230265
@@ -43,6 +44,7 @@ if [ -n "${GAP_SDK_HOME:-}" ] && [ "${D2D_GVSOC_FROM_SNAPSHOT:-0}" != 1 ]; then
 fi
 
 if [ -f "$STAMP" ]; then echo "$CACHE" >&3; exit 0; fi
+if [ "${D2D_GVSOC_QUERY:-0}" = 1 ]; then exit 1; fi  # only asked whether it is built (make demo): it is not
 
 if [ ! -f "$TARBALL" ]; then
   echo "error: no GVSoC source: $TARBALL missing and GAP_SDK_HOME unset" >&2
