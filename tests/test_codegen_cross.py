@@ -14,6 +14,8 @@ import shutil
 import numpy as np
 import pytest
 
+from rungs import rung_unavailable
+
 import random_graphs as testing
 from d2d_deploy.codegen import build as cbuild
 from d2d_deploy.errors import BuildError
@@ -21,8 +23,14 @@ from d2d_deploy.verify.c_backends import perf_summary
 from test_codegen_support import (assert_exact, build_shared, frames, make_project, quantized_test_network,
                                   run_and_compare, zoo_names)
 
-pytestmark = [pytest.mark.cross, pytest.mark.skipif(
-    any(shutil.which(t) is None for t in cbuild.TOOLS["rv32"]), reason="needs riscv64-unknown-elf-gcc and qemu-system-riscv32")]
+pytestmark = pytest.mark.cross
+
+
+@pytest.fixture(scope="module", autouse=True)
+def rv32_tools():
+    missing = [t for t in cbuild.TOOLS["rv32"] if shutil.which(t) is None]
+    if missing:
+        rung_unavailable(f"needs {', '.join(missing)}")
 L1_8K = 8 * 1024
 
 

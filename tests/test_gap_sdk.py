@@ -15,7 +15,6 @@ Under CI=true a missing SDK or cross compiler is an error, not a skip.
 """
 from __future__ import annotations
 
-import os
 import re
 import shutil
 import subprocess
@@ -24,6 +23,7 @@ from pathlib import Path
 import pytest
 
 import random_graphs as testing
+from rungs import rung_unavailable
 from d2d_deploy import gap_sdk
 from d2d_deploy.errors import BuildError
 from random_graphs import GraphBuilder
@@ -34,21 +34,16 @@ RULES = Path(__file__).resolve().parent / "gap_sdk_rules"
 CHECK_CFLAGS = ["-include", str(RULES / "pmsis_checked.h"), "-Wno-error=unused-function"]
 
 
-def _unavailable(why: str):
-    if os.environ.get("CI") == "true":
-        pytest.fail(f"{why} (CI=true: the SDK compile check must run)")
-    pytest.skip(why)
-
 
 @pytest.fixture(scope="module")
 def sdk() -> Path:
     for tool in ("riscv64-unknown-elf-gcc", "make"):
         if shutil.which(tool) is None:
-            _unavailable(f"{tool} not found; run `make setup`")
+            rung_unavailable(f"{tool} not found; run `make setup`")
     try:
         return gap_sdk.sdk_root(REPO)
     except BuildError as exc:
-        _unavailable(str(exc))
+        rung_unavailable(str(exc))
 
 
 def all_ops_graph(seed: int = 0):

@@ -7,11 +7,12 @@ plan that forgets the tables (or that keeps 76 B per tile) fails here.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 
 import pytest
+
+from rungs import rung_unavailable
 
 from d2d_deploy.codegen import build as cbuild
 from d2d_deploy.codegen import program_image
@@ -27,10 +28,8 @@ TOOLS = ("riscv64-unknown-elf-gcc", "riscv64-unknown-elf-readelf", "riscv64-unkn
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
     missing = [t for t in TOOLS if shutil.which(t) is None]
-    if missing and os.environ.get("CI") == "true":
-        pytest.fail(f"CI: {missing} missing (make setup installs them)")
     if missing:
-        pytest.skip(f"needs {missing}")
+        rung_unavailable(f"needs {missing}")
     graph = testing.fcnn_like_graph(seed=1)
     overrides = {"l1": "2k"}
     project = make_project(tmp_path_factory.mktemp("l2acct") / "p", graph, overrides)

@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rungs import rung_unavailable
+
 import random_graphs as testing
 from d2d_deploy import sim
 from d2d_deploy.errors import BuildError
@@ -26,11 +28,6 @@ import pulpos_gvsoc
 
 REPO = Path(__file__).resolve().parent.parent
 
-
-def _unavailable(why: str):
-    if os.environ.get("CI") == "true":
-        pytest.fail(f"{why} (CI=true: the PulpOS-on-GVSoC rung must run)")
-    pytest.skip(why)
 
 
 def test_rewrite_xpulp_encodings():
@@ -48,16 +45,16 @@ def test_rewrite_xpulp_encodings():
 def test_fcnn_project_runs_through_pulpos_on_gvsoc(tmp_path):
     launcher = os.environ.get("D2D_GVSOC_RUN")
     if not launcher or not Path(launcher).is_file():
-        _unavailable("no GVSoC launcher (D2D_GVSOC_RUN, set by `make test` after `make gvsoc`)")
+        rung_unavailable("no GVSoC launcher (D2D_GVSOC_RUN, set by `make test` after `make gvsoc`)")
     if shutil.which("riscv64-unknown-elf-gcc") is None:
-        _unavailable("riscv64-unknown-elf-gcc not found; run `make setup`")
+        rung_unavailable("riscv64-unknown-elf-gcc not found; run `make setup`")
     graph = testing.fcnn_like_graph(seed=0)
     project = make_project(tmp_path / "fcnn", graph)
     try:
         elf = pulpos_gvsoc.build(project, tmp_path / "work", REPO)
     except BuildError as exc:
         if "GAP SDK headers not found" in str(exc):
-            _unavailable(str(exc))
+            rung_unavailable(str(exc))
         raise
     out = pulpos_gvsoc.run(elf, Path(launcher), tmp_path / "work")
     cycles = dict(re.findall(r"^(\S+)\s+(\d+) cycles$", out, re.M))

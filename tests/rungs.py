@@ -1,0 +1,11 @@
+"""A verification rung whose tools are missing: a skip on a developer's machine, a failure under
+CI=true, where every rung must run (`make setup` / `make gvsoc` install what they need)."""
+import os
+
+import pytest
+
+
+def rung_unavailable(why: str):
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"{why} (CI=true: this rung must run)")
+    pytest.skip(why)
