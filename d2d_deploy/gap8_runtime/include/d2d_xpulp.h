@@ -24,6 +24,8 @@
  *  d2d_clipu_r(x, hi)       p.clipu:        min(max(x, 0), hi)    (hi >= 0)
  *  D2D_HWLOOP_DOT4X1(...)   lp.setup loop of n iterations, each 1 activation word x 4 weight
  *                           words into 4 accumulators (the linear kernel's loop, see below)
+ *  D2D_HWLOOP_C1X2(...)     lp.setup loop over output channels, each 2 outputs of a 3x3
+ *                           single-input-channel window, requantized and stored (conv1's loop)
  */
 #ifndef D2D_XPULP_H
 #define D2D_XPULP_H
@@ -237,6 +239,96 @@ D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
             a1 = sgn ? d2d_sdotsp4(a1, xa_, wb_) : d2d_sdotusp4(a1, xa_, wb_);           \
             a2 = sgn ? d2d_sdotsp4(a2, xa_, wc_) : d2d_sdotusp4(a2, xa_, wc_);           \
             a3 = sgn ? d2d_sdotsp4(a3, xa_, wd_) : d2d_sdotusp4(a3, xa_, wd_);           \
+        }                                                                                \
+    } while (0)
+#endif
+
+/* D2D_HWLOOP_C1X2(n, sgn, lo0, rec, a0, a1, a2, b0, b1, b2, o0, o1, shift, lo, hi): n >= 1
+ * iterations, one per output channel, of the single-input-channel 3x3 conv on two pixels A and
+ * B. rec: the channel records, 5 words each (weight rows 0..2 packed as 3 int8 lanes + a zero
+ * lane, then kappa, then lambda; 4-byte aligned), advanced by 20 bytes per iteration; a0..a2,
+ * b0..b2: the windows' three row words (activation lanes, int8 if sgn else uint8; lane 3 meets
+ * the zero weight lane). Each iteration stores
+ *     clamp((kappa * sum_i dot(a_i, w_i) + lambda) >> shift, lo, hi)   (ir.py requantization)
+ * at o0 and B's at o1, both advanced by 1 byte; lo0: lo is 0 (one p.clipu instead of p.max +
+ * p.min). On Debian GCC: one hardware loop (loop 0) of 5 p.lw, 6 dot products (pv.dotusp.b
+ * starts each sum: no zeroing), 2 mul, 2 p.addN (add + arithmetic shift by a register), the
+ * clamp and 2 p.sb post-increment; the weight words are loaded 3+ instructions before use. */
+#if defined(D2D_XPULP_IMPL_INSN)
+/* pv.dotusp.b / pv.dotsp.b rd, rs1, rs2 (no accumulation): funct7 1000100 / 1001100;
+ * p.addN rd, rs1, rs2: rd = (rd + rs1) >>a rs2[4:0], 0100000 rs2 rs1 010 rd 1011011;
+ * p.sb rs2, 1(rs1!): imm rs2 rs1 000 imm 0101011. */
+#define D2D_XPULP_C1X2_ASM(dot, sdot, clamp, body, N_, REC_, A0_, A1_, A2_, B0_, B1_, B2_, O0_, O1_, SH_, LO_, HI_) \
+    do {                                                                                 \
+        uint32_t wa_, wb_, wc_, k_, l_;                                                  \
+        int32_t sa_, sb_;                                                                \
+        __asm__ volatile(".option push\n\t.option norvc\n\t"                             \
+                         ".insn i 0x7b, 4, x0, %[cnt], " body "\n\t"                     \
+                         ".insn i 0x0b, 2, %[wa], %[rec], 4\n\t"                         \
+                         ".insn i 0x0b, 2, %[wb], %[rec], 4\n\t"                         \
+                         ".insn i 0x0b, 2, %[wc], %[rec], 4\n\t"                         \
+                         ".insn i 0x0b, 2, %[k], %[rec], 4\n\t"                          \
+                         ".insn r 0x57, 1, " dot ", %[sa], %[a0], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " dot ", %[sb], %[b0], %[wa]\n\t"             \
+                         ".insn i 0x0b, 2, %[l], %[rec], 4\n\t"                          \
+                         ".insn r 0x57, 1, " sdot ", %[sa], %[a1], %[wb]\n\t"            \
+                         ".insn r 0x57, 1, " sdot ", %[sb], %[b1], %[wb]\n\t"            \
+                         ".insn r 0x57, 1, " sdot ", %[sa], %[a2], %[wc]\n\t"            \
+                         ".insn r 0x57, 1, " sdot ", %[sb], %[b2], %[wc]\n\t"            \
+                         "mul %[sa], %[sa], %[k]\n\t"                                    \
+                         "mul %[sb], %[sb], %[k]\n\t"                                    \
+                         ".insn r 0x5b, 2, 0x20, %[sa], %[l], %[sh]\n\t"                 \
+                         ".insn r 0x5b, 2, 0x20, %[sb], %[l], %[sh]\n\t"                 \
+                         clamp                                                           \
+                         ".insn s 0x2b, 0, %[sa], 1(%[o0])\n\t"                          \
+                         ".insn s 0x2b, 0, %[sb], 1(%[o1])\n\t"                          \
+                         ".option pop"                                                   \
+                         : [rec] "+r"(REC_), [o0] "+r"(O0_), [o1] "+r"(O1_), [wa] "=&r"(wa_), \
+                           [wb] "=&r"(wb_), [wc] "=&r"(wc_), [k] "=&r"(k_), [l] "=&r"(l_),  \
+                           [sa] "=&r"(sa_), [sb] "=&r"(sb_)                              \
+                         : [cnt] "r"(N_), [a0] "r"(A0_), [a1] "r"(A1_), [a2] "r"(A2_),    \
+                           [b0] "r"(B0_), [b1] "r"(B1_), [b2] "r"(B2_), [sh] "r"(SH_),    \
+                           [lo] "r"(LO_), [hi] "r"(HI_)                                  \
+                         : "memory");                                                    \
+    } while (0)
+/* the clamp: p.clipu rd, rs1, rs2 ([0, rs2]); p.max / p.min */
+#define D2D_XPULP_C1X2_CLIPU                                                             \
+    ".insn r 0x33, 6, 0x0a, %[sa], %[sa], %[hi]\n\t"                                     \
+    ".insn r 0x33, 6, 0x0a, %[sb], %[sb], %[hi]\n\t"
+#define D2D_XPULP_C1X2_MAXMIN                                                            \
+    ".insn r 0x33, 6, 0x02, %[sa], %[sa], %[lo]\n\t"                                     \
+    ".insn r 0x33, 6, 0x02, %[sb], %[sb], %[lo]\n\t"                                     \
+    ".insn r 0x33, 4, 0x02, %[sa], %[sa], %[hi]\n\t"                                     \
+    ".insn r 0x33, 4, 0x02, %[sb], %[sb], %[hi]\n\t"
+/* lp.setup uimm = 2 x the body's instruction count (19 with p.clipu, 21 with p.max + p.min) */
+#define D2D_HWLOOP_C1X2(n, sgn, lo0, ...)                                                \
+    do {                                                                                 \
+        if (sgn && lo0)                                                                  \
+            D2D_XPULP_C1X2_ASM("0x4c", "0x5c", D2D_XPULP_C1X2_CLIPU, "38", n, __VA_ARGS__);  \
+        else if (sgn)                                                                    \
+            D2D_XPULP_C1X2_ASM("0x4c", "0x5c", D2D_XPULP_C1X2_MAXMIN, "42", n, __VA_ARGS__); \
+        else if (lo0)                                                                    \
+            D2D_XPULP_C1X2_ASM("0x44", "0x54", D2D_XPULP_C1X2_CLIPU, "38", n, __VA_ARGS__);  \
+        else                                                                             \
+            D2D_XPULP_C1X2_ASM("0x44", "0x54", D2D_XPULP_C1X2_MAXMIN, "42", n, __VA_ARGS__); \
+    } while (0)
+#else
+#define D2D_HWLOOP_C1X2(n, sgn, lo0, rec, a0, a1, a2, b0, b1, b2, o0, o1, shift, lo, hi)   \
+    do {                                                                                 \
+        for (int32_t it_ = 0; it_ < (int32_t)(n); it_++) {                               \
+            const uint32_t *r_ = (const uint32_t *)(const void *)(rec);                  \
+            const int32_t k_ = (int32_t)r_[3], l_ = (int32_t)r_[4];                      \
+            int32_t sa_ = sgn ? d2d_sdotsp4(0, (a0), r_[0]) : d2d_sdotusp4(0, (a0), r_[0]); \
+            int32_t sb_ = sgn ? d2d_sdotsp4(0, (b0), r_[0]) : d2d_sdotusp4(0, (b0), r_[0]); \
+            sa_ = sgn ? d2d_sdotsp4(sa_, (a1), r_[1]) : d2d_sdotusp4(sa_, (a1), r_[1]);   \
+            sb_ = sgn ? d2d_sdotsp4(sb_, (b1), r_[1]) : d2d_sdotusp4(sb_, (b1), r_[1]);   \
+            sa_ = sgn ? d2d_sdotsp4(sa_, (a2), r_[2]) : d2d_sdotusp4(sa_, (a2), r_[2]);   \
+            sb_ = sgn ? d2d_sdotsp4(sb_, (b2), r_[2]) : d2d_sdotusp4(sb_, (b2), r_[2]);   \
+            sa_ = (k_ * sa_ + l_) >> (shift);                                            \
+            sb_ = (k_ * sb_ + l_) >> (shift);                                            \
+            *(o0)++ = (uint8_t)(lo0 ? d2d_clipu_r(sa_, (hi)) : d2d_clip(sa_, (lo), (hi))); \
+            *(o1)++ = (uint8_t)(lo0 ? d2d_clipu_r(sb_, (hi)) : d2d_clip(sb_, (lo), (hi))); \
+            (rec) += 5;                                                                  \
         }                                                                                \
     } while (0)
 #endif

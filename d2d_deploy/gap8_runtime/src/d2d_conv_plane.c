@@ -176,20 +176,21 @@ D2D_INLINE void c1_border(const d2d_tile_geom_t *g, const uint8_t *in, const int
 }
 
 #ifdef D2D_USE_XPULP
-#define D2D_C1_CHUNK 16 /* output channels whose packed weight rows one pass keeps (192 B of stack) */
+#define D2D_C1_CHUNK 16 /* output channels whose records one pass keeps (320 B of stack) */
 
 /* Xpulp path of the single-input-channel 3x3 stride-1 conv, output row oh, interior columns
  * [ow_lo, ow_end): a window row is 3 input bytes, read as one word (unaligned lw) whose 4th
- * lane meets a zero weight lane, so an output is 3 sdot4 of (window-row word, packed weight-row
- * word); a pass takes 2 pixels, whose 6 words serve every channel, and each channel's 3 weight
- * words serve both. ow_end excludes the last interior column, whose 4th lane lies past the
- * row (past the tile on the last row). Rows in the padding get zero weight words. */
+ * lane meets a zero weight lane, so an output is 3 dot products of (window-row word, packed
+ * weight-row word); a pass takes 2 pixels, whose 6 words serve every channel through one
+ * hardware loop (D2D_HWLOOP_C1X2) over the channels' records (3 packed weight words, kappa,
+ * lambda). ow_end excludes the last interior column, whose 4th lane lies past the row (past
+ * the tile on the last row). Rows in the padding get zero weight words. */
 D2D_INLINE void c1_row_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
                              uint8_t *out, int32_t oh, int32_t ow_lo, int32_t ow_end, int sgn, int lo0)
 {
     const int32_t in_h = g->in_h, in_w = g->in_w, out_c = g->out_c, r = oh - g->pad_top;
     const int32_t shift = rq->shift, lo = rq->lo, hi = rq->hi;
-    uint32_t wp[3 * D2D_C1_CHUNK];
+    uint32_t rec[5 * D2D_C1_CHUNK];
     const uint8_t *rows[3];
     int inside[3];
     for (int32_t i = 0; i < 3; i++) {
@@ -198,38 +199,29 @@ D2D_INLINE void c1_row_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const 
     }
     for (int32_t c0 = 0; c0 < out_c; c0 += D2D_C1_CHUNK) {
         const int32_t nc = out_c - c0 < D2D_C1_CHUNK ? out_c - c0 : D2D_C1_CHUNK;
-        const int32_t *kp = rq->kappa + c0, *lp = rq->lambda + c0;
-        for (int32_t c = 0; c < nc; c++)
+        for (int32_t c = 0; c < nc; c++) {
             for (int32_t i = 0; i < 3; i++) {
                 const int8_t *t = w + (c0 + c) * 9 + 3 * i;
-                wp[3 * c + i] = inside[i] ? (uint32_t)(uint8_t)t[0] | (uint32_t)(uint8_t)t[1] << 8 |
-                                                (uint32_t)(uint8_t)t[2] << 16
-                                          : 0u;
+                rec[5 * c + i] = inside[i] ? (uint32_t)(uint8_t)t[0] | (uint32_t)(uint8_t)t[1] << 8 |
+                                                 (uint32_t)(uint8_t)t[2] << 16
+                                           : 0u;
             }
+            rec[5 * c + 3] = (uint32_t)rq->kappa[c0 + c];
+            rec[5 * c + 4] = (uint32_t)rq->lambda[c0 + c];
+        }
         const uint8_t *p0 = rows[0], *p1 = rows[1], *p2 = rows[2];
         uint8_t *o = out + (oh * g->out_w + ow_lo) * out_c + c0;
         int32_t n = ow_end - ow_lo;
-        for (; n >= 2; n -= 2) {
+        for (; n > 0; n -= 2) {
             const uint32_t a0 = d2d_lw_unaligned(p0), a1 = d2d_lw_unaligned(p1), a2 = d2d_lw_unaligned(p2);
-            const uint32_t b0 = d2d_lw_unaligned(p0 + 1), b1 = d2d_lw_unaligned(p1 + 1), b2 = d2d_lw_unaligned(p2 + 1);
-            for (int32_t c = 0; c < nc; c++) {
-                const uint32_t *wc = wp + 3 * c;
-                const int32_t sa = D2D_SDOT(D2D_SDOT(D2D_SDOT(0, a0, wc[0]), a1, wc[1]), a2, wc[2]);
-                const int32_t sb = D2D_SDOT(D2D_SDOT(D2D_SDOT(0, b0, wc[0]), b1, wc[1]), b2, wc[2]);
-                const int32_t k = kp[c], l = lp[c];
-                o[c] = (uint8_t)d2d_requant_clip(sa, k, l, shift, lo, hi, lo0);
-                o[c + out_c] = (uint8_t)d2d_requant_clip(sb, k, l, shift, lo, hi, lo0);
-            }
+            /* a last single pixel computes A twice (same bytes to the same place) */
+            const int32_t db = n > 1 ? 1 : 0;
+            const uint32_t b0 = d2d_lw_unaligned(p0 + db), b1 = d2d_lw_unaligned(p1 + db), b2 = d2d_lw_unaligned(p2 + db);
+            const uint32_t *rp = rec;
+            uint8_t *o0 = o, *o1 = o + db * out_c;
+            D2D_HWLOOP_C1X2(nc, sgn, lo0, rp, a0, a1, a2, b0, b1, b2, o0, o1, shift, lo, hi);
             p0 += 2; p1 += 2; p2 += 2;
             o += 2 * out_c;
-        }
-        if (n > 0) {
-            const uint32_t a0 = d2d_lw_unaligned(p0), a1 = d2d_lw_unaligned(p1), a2 = d2d_lw_unaligned(p2);
-            for (int32_t c = 0; c < nc; c++) {
-                const uint32_t *wc = wp + 3 * c;
-                const int32_t sa = D2D_SDOT(D2D_SDOT(D2D_SDOT(0, a0, wc[0]), a1, wc[1]), a2, wc[2]);
-                o[c] = (uint8_t)d2d_requant_clip(sa, kp[c], lp[c], shift, lo, hi, lo0);
-            }
         }
     }
 }
