@@ -178,24 +178,28 @@ D2D_INLINE void c1_border(const d2d_tile_geom_t *g, const uint8_t *in, const int
 #ifdef D2D_USE_XPULP
 #define D2D_C1_CHUNK 16 /* output channels whose records one pass keeps (320 B of stack) */
 
-/* Xpulp path of the single-input-channel 3x3 stride-1 conv, output row oh, interior columns
- * [ow_lo, ow_end): a window row is 3 input bytes, read as one word (unaligned lw) whose 4th
- * lane meets a zero weight lane, so an output is 3 dot products of (window-row word, packed
- * weight-row word); a pass takes 2 pixels, whose 6 words serve every channel through one
- * hardware loop (D2D_HWLOOP_C1X2) over the channels' records (3 packed weight words, kappa,
- * lambda). ow_end excludes the last interior column, whose 4th lane lies past the row (past
- * the tile on the last row). Rows in the padding get zero weight words. */
+/* Xpulp path of the single-input-channel 3x3 stride-1 conv, output row oh (the caller
+ * guarantees in_w >= 4): a window row is 3 input bytes, read as one word (unaligned lw) whose
+ * 4th lane meets a zero weight lane, so an output is 3 dot products of (window-row word, packed
+ * weight-row word). The interior columns [ow_lo, ow_end) go 2 pixels a pass, whose 6 words
+ * serve every channel through one hardware loop (D2D_HWLOOP_C1X2) over the channels' records
+ * (3 packed weight words, kappa, lambda). Every other column (the border ones, and the last
+ * interior one, whose 4th lane lies past the row) reads its words at the column a =
+ * clamp(q0, 0, in_w - 4) nearest its window start q0 with the weight lanes moved by
+ * d = q0 - a (padding columns are then never read, and meet zero weight lanes). Rows in the
+ * padding get zero weight words. */
 D2D_INLINE void c1_row_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
                              uint8_t *out, int32_t oh, int32_t ow_lo, int32_t ow_end, int sgn, int lo0)
 {
-    const int32_t in_h = g->in_h, in_w = g->in_w, out_c = g->out_c, r = oh - g->pad_top;
+    const int32_t in_h = g->in_h, in_w = g->in_w, out_w = g->out_w, out_c = g->out_c;
+    const int32_t r = oh - g->pad_top, pl = g->pad_left;
     const int32_t shift = rq->shift, lo = rq->lo, hi = rq->hi;
-    uint32_t rec[5 * D2D_C1_CHUNK];
+    uint32_t rec[5 * D2D_C1_CHUNK], moved[5 * D2D_C1_CHUNK];
     const uint8_t *rows[3];
     int inside[3];
     for (int32_t i = 0; i < 3; i++) {
         inside[i] = r + i >= 0 && r + i < in_h;
-        rows[i] = in + (inside[i] ? r + i : 0) * in_w + ow_lo - g->pad_left;
+        rows[i] = in + (inside[i] ? r + i : 0) * in_w;
     }
     for (int32_t c0 = 0; c0 < out_c; c0 += D2D_C1_CHUNK) {
         const int32_t nc = out_c - c0 < D2D_C1_CHUNK ? out_c - c0 : D2D_C1_CHUNK;
@@ -209,19 +213,40 @@ D2D_INLINE void c1_row_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const 
             rec[5 * c + 3] = (uint32_t)rq->kappa[c0 + c];
             rec[5 * c + 4] = (uint32_t)rq->lambda[c0 + c];
         }
-        const uint8_t *p0 = rows[0], *p1 = rows[1], *p2 = rows[2];
-        uint8_t *o = out + (oh * g->out_w + ow_lo) * out_c + c0;
-        int32_t n = ow_end - ow_lo;
-        for (; n > 0; n -= 2) {
+        {
+            const int32_t q = ow_lo - pl;
+            const uint8_t *p0 = rows[0] + q, *p1 = rows[1] + q, *p2 = rows[2] + q;
+            uint8_t *o = out + (oh * out_w + ow_lo) * out_c + c0;
+            for (int32_t n = ow_end - ow_lo; n > 0; n -= 2) {
+                const uint32_t a0 = d2d_lw_unaligned(p0), a1 = d2d_lw_unaligned(p1), a2 = d2d_lw_unaligned(p2);
+                /* a last single pixel computes A twice (same bytes to the same place) */
+                const int32_t db = n > 1 ? 1 : 0;
+                const uint32_t b0 = d2d_lw_unaligned(p0 + db), b1 = d2d_lw_unaligned(p1 + db);
+                const uint32_t b2 = d2d_lw_unaligned(p2 + db);
+                const uint32_t *rp = rec;
+                uint8_t *o0 = o, *o1 = o + db * out_c;
+                D2D_HWLOOP_C1X2(nc, sgn, lo0, rp, a0, a1, a2, b0, b1, b2, o0, o1, shift, lo, hi);
+                p0 += 2; p1 += 2; p2 += 2;
+                o += 2 * out_c;
+            }
+        }
+        for (int32_t ow = 0; ow < out_w; ow++) {
+            if (ow >= ow_lo && ow < ow_end) { /* the interior, done above */
+                ow = ow_end - 1;
+                continue;
+            }
+            const int32_t q0 = ow - pl, a = q0 < 0 ? 0 : q0 > in_w - 4 ? in_w - 4 : q0, d = q0 - a;
+            const uint8_t *p0 = rows[0] + a, *p1 = rows[1] + a, *p2 = rows[2] + a;
             const uint32_t a0 = d2d_lw_unaligned(p0), a1 = d2d_lw_unaligned(p1), a2 = d2d_lw_unaligned(p2);
-            /* a last single pixel computes A twice (same bytes to the same place) */
-            const int32_t db = n > 1 ? 1 : 0;
-            const uint32_t b0 = d2d_lw_unaligned(p0 + db), b1 = d2d_lw_unaligned(p1 + db), b2 = d2d_lw_unaligned(p2 + db);
-            const uint32_t *rp = rec;
-            uint8_t *o0 = o, *o1 = o + db * out_c;
-            D2D_HWLOOP_C1X2(nc, sgn, lo0, rp, a0, a1, a2, b0, b1, b2, o0, o1, shift, lo, hi);
-            p0 += 2; p1 += 2; p2 += 2;
-            o += 2 * out_c;
+            const uint32_t *rp = moved;
+            uint8_t *o0 = out + (oh * out_w + ow) * out_c + c0, *o1 = o0;
+            for (int32_t c = 0; c < nc; c++) {
+                for (int32_t i = 0; i < 3; i++) /* lane j of the word meets weight j - d */
+                    moved[5 * c + i] = d >= 0 ? rec[5 * c + i] << (8 * d) : rec[5 * c + i] >> (-8 * d);
+                moved[5 * c + 3] = rec[5 * c + 3];
+                moved[5 * c + 4] = rec[5 * c + 4];
+            }
+            D2D_HWLOOP_C1X2(nc, sgn, lo0, rp, a0, a1, a2, a0, a1, a2, o0, o1, shift, lo, hi);
         }
     }
 }
@@ -234,8 +259,9 @@ D2D_NOINLINE void c1_row_u8(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, in, w, rq, out, o
 D2D_NOINLINE void c1_row_s8_lo0(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, in, w, rq, out, oh, ow_lo, ow_end, 1, 1); }
 D2D_NOINLINE void c1_row_s8(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, in, w, rq, out, oh, ow_lo, ow_end, 1, 0); }
 
-/* The single-input-channel conv, 3x3 stride 1, on rows [oh_begin, oh_end) with Xpulp: the
- * interior (but its last column) by c1_row_*, the rest per pixel and channel, scalar. */
+/* The single-input-channel conv, 3x3 stride 1, on rows [oh_begin, oh_end) with Xpulp: by
+ * c1_row_* when the tile is at least 4 columns wide and every window starts within 2 columns
+ * of it (pad_left <= 2, out_w <= in_w - 1 + pad_left), else per pixel and channel, scalar. */
 static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
                           uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn)
 {
@@ -244,12 +270,14 @@ static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int
     d2d_interior_cols_3x3(g, &ow_lo, &ow_hi);
     const int32_t ow_end = ow_hi > ow_lo ? ow_hi - 1 : ow_lo;
     void (*row)(D2D_C1_ROW_ARGS) = sgn ? (rq->lo == 0 ? c1_row_s8_lo0 : c1_row_s8) : (rq->lo == 0 ? c1_row_u8_lo0 : c1_row_u8);
+    const int words = g->in_w >= 4 && g->pad_left <= 2 && out_w <= g->in_w + g->pad_left;
     for (int32_t oh = oh_begin; oh < oh_end; oh++) {
         uint8_t *o = out + oh * out_w * out_c;
-        if (ow_end > ow_lo)
+        if (words)
             row(g, in, w, rq, out, oh, ow_lo, ow_end);
-        for (int32_t c = 0; c < out_c; c++)
-            c1_border(g, in, w, rq, o, oh, c, ow_lo, ow_end, sgn);
+        else
+            for (int32_t c = 0; c < out_c; c++)
+                c1_border(g, in, w, rq, o, oh, c, 0, 0, sgn);
     }
 }
 #endif
