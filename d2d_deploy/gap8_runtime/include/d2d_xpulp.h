@@ -24,6 +24,9 @@
  *  d2d_clipu_r(x, hi)       p.clipu:        min(max(x, 0), hi)    (hi >= 0)
  *  D2D_HWLOOP_DOT4X1(...)   lp.setup loop of n iterations, each 1 activation word x 4 weight
  *                           words into 4 accumulators (the linear kernel's loop, see below)
+ *  d2d_add_sra(x, y, s)     p.addN:         (x + y) >> s, arithmetic (s in 0..31; x + y as int32)
+ *  D2D_HWLOOP_CONV4X3(...)  two nested lp.setup loops: a 4-channel x 3-pixel block of the
+ *                           general conv over all window rows (see below)
  *  D2D_HWLOOP_C1X2(...)     lp.setup loop over output channels, each 2 outputs of a 3x3
  *                           single-input-channel window, requantized and stored (conv1's loop)
  */
@@ -79,6 +82,11 @@ D2D_XPULP_INLINE int32_t d2d_clipu_r(int32_t x, int32_t hi)
     return __builtin_pulp_clipu_r(x, hi);
 }
 
+D2D_XPULP_INLINE int32_t d2d_add_sra(int32_t x, int32_t y, int32_t s)
+{
+    return (x + y) >> s;
+}
+
 /* ---- Debian GCC: .insn with GVSoC's encodings ----------------------------------------- */
 #elif defined(D2D_XPULP_IMPL_INSN)
 /* pv.sdotsp.b  rd, rs1, rs2: 101110- rs2 rs1 001 rd 1010111 (rd is also read: RRRR) */
@@ -110,6 +118,13 @@ D2D_XPULP_INLINE int32_t d2d_clipu_r(int32_t x, int32_t hi)
     int32_t y;
     __asm__(".insn r 0x33, 6, 0x0a, %0, %1, %2" : "=r"(y) : "r"(x), "r"(hi));
     return y;
+}
+
+/* p.addN rd, rs1, rs2: rd = (rd + rs1) >>a rs2[4:0]: 0100000 rs2 rs1 010 rd 1011011 */
+D2D_XPULP_INLINE int32_t d2d_add_sra(int32_t x, int32_t y, int32_t s)
+{
+    __asm__(".insn r 0x5b, 2, 0x20, %0, %1, %2" : "+r"(x) : "r"(y), "r"(s));
+    return x;
 }
 
 /* p.lw rd, 4(rs1!): imm rs1 010 rd 0001011; p.lbu rd, 1(rs1!): funct3 100. The asm reads
@@ -148,6 +163,11 @@ D2D_XPULP_INLINE int32_t d2d_clip(int32_t x, int32_t lo, int32_t hi)
 D2D_XPULP_INLINE int32_t d2d_clipu_r(int32_t x, int32_t hi)
 {
     return x < 0 ? 0 : (x > hi ? hi : x);
+}
+
+D2D_XPULP_INLINE int32_t d2d_add_sra(int32_t x, int32_t y, int32_t s)
+{
+    return (x + y) >> s;
 }
 #endif
 
@@ -239,6 +259,109 @@ D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
             a1 = sgn ? d2d_sdotsp4(a1, xa_, wb_) : d2d_sdotusp4(a1, xa_, wb_);           \
             a2 = sgn ? d2d_sdotsp4(a2, xa_, wc_) : d2d_sdotusp4(a2, xa_, wc_);           \
             a3 = sgn ? d2d_sdotsp4(a3, xa_, wd_) : d2d_sdotusp4(a3, xa_, wd_);           \
+        }                                                                                \
+    } while (0)
+#endif
+
+/* D2D_HWLOOP_CONV4X3(rows, words, xj, sgn, x0, x1, x2, w0, w1, w2, w3, a00, a01, a02, a10, ..., a32):
+ * the general conv's window for 4 output channels x 3 pixels: a<c><p> = the sum over `rows`
+ * segments of `words` words (both >= 1) of sdot(word of x<p>, word of w<c>), the activation
+ * runs x0..x2 (int8 lanes if sgn, else uint8) moving on by xj bytes from the end of one segment
+ * to the start of the next, the weight rows w0..w3 (int8) contiguous across segments (a window
+ * whose columns are not clipped). All 7 pointers 4-byte aligned (xj too); they are inputs only
+ * (x1, x2 and w1..w3 are read at their fixed distance from x0 and w0, so rows may repeat); the
+ * 12 accumulators are outputs, starting from 0. On Debian GCC it is one asm block: two nested
+ * hardware loops (loop 1 over the segments, loop 0 over their words) whose body is 7 loads
+ * (p.lw post-increment for x0 and w0, register-offset p.lw for the other rows) and 12
+ * pv.sdot*, every word loaded 2 or more instructions before its first use (no load-use
+ * stall), no loop overhead but one add per segment. Elsewhere: the same in C. */
+#if defined(D2D_XPULP_IMPL_INSN)
+/* lp.setup L, rs1, uimm (L = the rd field: x0 = loop 0, x1 = loop 1); uimm = (address of the
+ * loop's last instruction - address of its lp.setup) / 2: 38 for the inner body of 19
+ * instructions, 42 for the outer one (inner lp.setup + 19 + the add). */
+#define D2D_XPULP_CONV4X3_ASM(f7, ROWS_, WORDS_, XJ_, X0_, X1_, X2_, W0_, W1_, W2_, W3_, A00_, A01_, A02_, \
+                              A10_, A11_, A12_, A20_, A21_, A22_, A30_, A31_, A32_)       \
+    do {                                                                                 \
+        const uint8_t *xp_ = (const uint8_t *)(X0_);                                     \
+        const int8_t *wp_ = (const int8_t *)(W0_);                                       \
+        const int32_t dx1_ = (int32_t)((const uint8_t *)(X1_) - xp_) - 4;                 \
+        const int32_t dx2_ = (int32_t)((const uint8_t *)(X2_) - xp_) - 4;                 \
+        const int32_t dw1_ = (int32_t)((const int8_t *)(W1_) - wp_) - 4;                  \
+        const int32_t dw2_ = (int32_t)((const int8_t *)(W2_) - wp_) - 4;                  \
+        const int32_t dw3_ = (int32_t)((const int8_t *)(W3_) - wp_) - 4;                  \
+        uint32_t xa_, xb_, xc_, wa_, wb_;                                                \
+        __asm__ volatile(".option push\n\t.option norvc\n\t"                             \
+                         "li %[a00], 0\n\tli %[a01], 0\n\tli %[a02], 0\n\t"              \
+                         "li %[a10], 0\n\tli %[a11], 0\n\tli %[a12], 0\n\t"              \
+                         "li %[a20], 0\n\tli %[a21], 0\n\tli %[a22], 0\n\t"              \
+                         "li %[a30], 0\n\tli %[a31], 0\n\tli %[a32], 0\n\t"              \
+                         ".insn i 0x7b, 4, x1, %[rows], 42\n\t"                          \
+                         ".insn i 0x7b, 4, x0, %[words], 38\n\t"                         \
+                         ".insn i 0x0b, 2, %[wa], %[w0], 4\n\t"                          \
+                         ".insn i 0x0b, 2, %[xa], %[x0], 4\n\t"                          \
+                         ".insn r 0x03, 7, 0x10, %[xb], %[x0], %[dx1]\n\t"               \
+                         ".insn r 0x03, 7, 0x10, %[xc], %[x0], %[dx2]\n\t"               \
+                         ".insn r 0x03, 7, 0x10, %[wb], %[w0], %[dw1]\n\t"               \
+                         ".insn r 0x57, 1, " f7 ", %[a00], %[xa], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a01], %[xb], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a02], %[xc], %[wa]\n\t"             \
+                         ".insn r 0x03, 7, 0x10, %[wa], %[w0], %[dw2]\n\t"               \
+                         ".insn r 0x57, 1, " f7 ", %[a10], %[xa], %[wb]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a11], %[xb], %[wb]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a12], %[xc], %[wb]\n\t"             \
+                         ".insn r 0x03, 7, 0x10, %[wb], %[w0], %[dw3]\n\t"               \
+                         ".insn r 0x57, 1, " f7 ", %[a20], %[xa], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a21], %[xb], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a22], %[xc], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a30], %[xa], %[wb]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a31], %[xb], %[wb]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a32], %[xc], %[wb]\n\t"             \
+                         "add %[x0], %[x0], %[xj]\n\t"                                   \
+                         ".option pop"                                                   \
+                         : [a00] "=&r"(A00_), [a01] "=&r"(A01_), [a02] "=&r"(A02_), [a10] "=&r"(A10_), \
+                           [a11] "=&r"(A11_), [a12] "=&r"(A12_), [a20] "=&r"(A20_), [a21] "=&r"(A21_), \
+                           [a22] "=&r"(A22_), [a30] "=&r"(A30_), [a31] "=&r"(A31_), [a32] "=&r"(A32_), \
+                           [x0] "+r"(xp_), [w0] "+r"(wp_), [xa] "=&r"(xa_), [xb] "=&r"(xb_),   \
+                           [xc] "=&r"(xc_), [wa] "=&r"(wa_), [wb] "=&r"(wb_)             \
+                         : [rows] "r"(ROWS_), [words] "r"(WORDS_), [xj] "r"(XJ_), [dx1] "r"(dx1_), \
+                           [dx2] "r"(dx2_), [dw1] "r"(dw1_), [dw2] "r"(dw2_), [dw3] "r"(dw3_) \
+                         : "memory");                                                    \
+    } while (0)
+#define D2D_HWLOOP_CONV4X3(rows, words, xj, sgn, ...)                                    \
+    do {                                                                                 \
+        if (sgn)                                                                         \
+            D2D_XPULP_CONV4X3_ASM("0x5c", rows, words, xj, __VA_ARGS__);                 \
+        else                                                                             \
+            D2D_XPULP_CONV4X3_ASM("0x54", rows, words, xj, __VA_ARGS__);                 \
+    } while (0)
+#else
+#define D2D_XPULP_SDOT_(sgn, acc, a, b) ((sgn) ? d2d_sdotsp4((acc), (a), (b)) : d2d_sdotusp4((acc), (a), (b)))
+#define D2D_HWLOOP_CONV4X3(rows, words, xj, sgn, x0, x1, x2, w0, w1, w2, w3, a00, a01, a02, a10, a11, a12, \
+                           a20, a21, a22, a30, a31, a32)                                 \
+    do {                                                                                 \
+        const uint8_t *p0_ = (const uint8_t *)(x0), *p1_ = (const uint8_t *)(x1);        \
+        const uint8_t *p2_ = (const uint8_t *)(x2);                                      \
+        const int8_t *v0_ = (const int8_t *)(w0), *v1_ = (const int8_t *)(w1);           \
+        const int8_t *v2_ = (const int8_t *)(w2), *v3_ = (const int8_t *)(w3);           \
+        a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = a30 = a31 = a32 = 0;        \
+        for (int32_t r_ = 0; r_ < (int32_t)(rows); r_++) {                               \
+            for (int32_t it_ = 0; it_ < (int32_t)(words); it_++) {                       \
+                uint32_t xa_, xb_, xc_, wv_;                                             \
+                D2D_LW_POSTINC(xa_, p0_); D2D_LW_POSTINC(xb_, p1_); D2D_LW_POSTINC(xc_, p2_); \
+                D2D_LW_POSTINC(wv_, v0_);                                                \
+                a00 = D2D_XPULP_SDOT_(sgn, a00, xa_, wv_); a01 = D2D_XPULP_SDOT_(sgn, a01, xb_, wv_); \
+                a02 = D2D_XPULP_SDOT_(sgn, a02, xc_, wv_);                               \
+                D2D_LW_POSTINC(wv_, v1_);                                                \
+                a10 = D2D_XPULP_SDOT_(sgn, a10, xa_, wv_); a11 = D2D_XPULP_SDOT_(sgn, a11, xb_, wv_); \
+                a12 = D2D_XPULP_SDOT_(sgn, a12, xc_, wv_);                               \
+                D2D_LW_POSTINC(wv_, v2_);                                                \
+                a20 = D2D_XPULP_SDOT_(sgn, a20, xa_, wv_); a21 = D2D_XPULP_SDOT_(sgn, a21, xb_, wv_); \
+                a22 = D2D_XPULP_SDOT_(sgn, a22, xc_, wv_);                               \
+                D2D_LW_POSTINC(wv_, v3_);                                                \
+                a30 = D2D_XPULP_SDOT_(sgn, a30, xa_, wv_); a31 = D2D_XPULP_SDOT_(sgn, a31, xb_, wv_); \
+                a32 = D2D_XPULP_SDOT_(sgn, a32, xc_, wv_);                               \
+            }                                                                            \
+            p0_ += (xj); p1_ += (xj); p2_ += (xj);                                       \
         }                                                                                \
     } while (0)
 #endif

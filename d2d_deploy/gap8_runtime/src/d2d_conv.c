@@ -25,6 +25,7 @@ typedef struct {
     int32_t x_jump; /* input bytes from the end of a segment to the start of the next */
     int32_t w_jump; /* weight bytes likewise (non-zero when the columns are clipped) */
     int32_t w_span; /* weight bytes from the first segment's start to the last one's end */
+    int32_t rows;   /* segments (window rows) */
     int32_t out_c;
 } d2d_window_t;
 
@@ -65,9 +66,13 @@ typedef struct {
 /* A sequence of output pixels of one window class, 3 at a time through the inner loop:
  * either listed (x_list / o_list, n <= 3: a border class's pending pixels) or walked
  * row-major through a rectangle of `cols` columns starting at column `col` (the interior:
- * one contiguous run per core, crossing row ends, so only the last block is partial). */
+ * one contiguous run per core, crossing row ends, so only the last block is partial). Each
+ * block computes output channels [c_lo, c_hi), except that the first block starts at c_first
+ * and the last one stops at c_last (a core's share of (block, channel group) work items);
+ * all of them multiples of 4 or out_c. */
 typedef struct {
     int32_t n;
+    int32_t c_lo, c_hi, c_first, c_last;
     const uint8_t *const *x_list; /* NULL for a rectangle walk */
     uint8_t *const *o_list;
     const uint8_t *x; /* rectangle: first pixel's first input byte and output */
@@ -91,7 +96,14 @@ typedef struct {
         }                                                                               \
     } while (0)
 
-/* All out_c channels of the run's pixels. A partial last block repeats its last pixel (same
+/* The requantization of one accumulator in conv_run_4x3 (Xpulp: p.addN and the clip). */
+#ifdef D2D_USE_XPULP
+#define D2D_CONV_REQUANT(acc, k, l) d2d_requant_clip((acc), (k), (l), shift, lo, hi, lo0)
+#else
+#define D2D_CONV_REQUANT(acc, k, l) d2d_requant((acc), (k), (l), shift, lo, hi)
+#endif
+
+/* Output channels (see d2d_pixel_run_t) of the run's pixels. A partial last block repeats its last pixel (same
  * result to the same bytes); a last channel group of out_c % 4 repeats its last weight row
  * and stores through a buffer. The inner loop runs in chunks of ch bytes (8, 4 or 1,
  * dividing seg). w: the weights at the class's first segment. lo0: rq->lo is 0 (ReLU), which
@@ -108,6 +120,8 @@ D2D_INLINE void conv_run_4x3(const d2d_window_t *win, const d2d_pixel_run_t *run
     uint8_t *o = run->o, *or_ = run->x_list ? run->o : run->o - run->col * o_step;
     int32_t col = run->col, untaken = run->n;
     for (int32_t left = run->n; left > 0; left -= 3) {
+        const int32_t c_begin = left == run->n ? run->c_first : run->c_lo;
+        const int32_t c_stop = left <= 3 ? run->c_last : run->c_hi;
         const uint8_t *p0x, *p1x, *p2x;
         uint8_t *p0o, *p1o, *p2o;
         if (run->x_list != 0) {
@@ -119,7 +133,7 @@ D2D_INLINE void conv_run_4x3(const d2d_window_t *win, const d2d_pixel_run_t *run
             if (left > 1) D2D_TAKE_PIXEL(p1x, p1o); else { p1x = p0x; p1o = p0o; }
             if (left > 2) D2D_TAKE_PIXEL(p2x, p2o); else { p2x = p1x; p2o = p1o; }
         }
-        for (int32_t c = 0; c < out_c; c += 4) {
+        for (int32_t c = c_begin; c < c_stop; c += 4) {
             const int32_t nc = out_c - c < 4 ? out_c - c : 4;
             const int8_t *w0 = w + c * K;
             const int8_t *w1 = nc > 1 ? w0 + K : w0, *w2 = nc > 2 ? w1 + K : w1, *w3 = nc > 3 ? w2 + K : w2;
@@ -131,21 +145,25 @@ D2D_INLINE void conv_run_4x3(const d2d_window_t *win, const d2d_pixel_run_t *run
 #ifdef D2D_USE_XPULP
             if (ch >= 4 && (((uintptr_t)x0 | (uintptr_t)x1 | (uintptr_t)x2 | (uintptr_t)w0 | (uintptr_t)w1 |
                              (uintptr_t)w2 | (uintptr_t)w3 | (uintptr_t)xj | (uintptr_t)wj) & 3u) == 0) {
-                /* p.lw post-increment loads: 7 loads + 12 dot products + 1 branch per word */
-                for (;;) {
-                    do {
-                        uint32_t xa, xb, xc, wv;
-                        D2D_LW_POSTINC(xa, x0); D2D_LW_POSTINC(xb, x1); D2D_LW_POSTINC(xc, x2);
-                        D2D_LW_POSTINC(wv, w0);
-                        a00 = D2D_SDOT(a00, xa, wv); a01 = D2D_SDOT(a01, xb, wv); a02 = D2D_SDOT(a02, xc, wv);
-                        D2D_LW_POSTINC(wv, w1);
-                        a10 = D2D_SDOT(a10, xa, wv); a11 = D2D_SDOT(a11, xb, wv); a12 = D2D_SDOT(a12, xc, wv);
-                        D2D_LW_POSTINC(wv, w2);
-                        a20 = D2D_SDOT(a20, xa, wv); a21 = D2D_SDOT(a21, xb, wv); a22 = D2D_SDOT(a22, xc, wv);
-                        D2D_LW_POSTINC(wv, w3);
-                        a30 = D2D_SDOT(a30, xa, wv); a31 = D2D_SDOT(a31, xb, wv); a32 = D2D_SDOT(a32, xc, wv);
-                    } while (x0 != seg_end);
-                    D2D_NEXT_SEGMENT()
+                if (wj == 0) { /* whole window rows: the hardware-loop block */
+                    D2D_HWLOOP_CONV4X3(win->rows, seg >> 2, xj, sgn, x0, x1, x2, w0, w1, w2, w3,
+                                       a00, a01, a02, a10, a11, a12, a20, a21, a22, a30, a31, a32);
+                } else { /* clipped columns: p.lw post-increment, 7 loads + 12 dot products a word */
+                    for (;;) {
+                        do {
+                            uint32_t xa, xb, xc, wv;
+                            D2D_LW_POSTINC(xa, x0); D2D_LW_POSTINC(xb, x1); D2D_LW_POSTINC(xc, x2);
+                            D2D_LW_POSTINC(wv, w0);
+                            a00 = D2D_SDOT(a00, xa, wv); a01 = D2D_SDOT(a01, xb, wv); a02 = D2D_SDOT(a02, xc, wv);
+                            D2D_LW_POSTINC(wv, w1);
+                            a10 = D2D_SDOT(a10, xa, wv); a11 = D2D_SDOT(a11, xb, wv); a12 = D2D_SDOT(a12, xc, wv);
+                            D2D_LW_POSTINC(wv, w2);
+                            a20 = D2D_SDOT(a20, xa, wv); a21 = D2D_SDOT(a21, xb, wv); a22 = D2D_SDOT(a22, xc, wv);
+                            D2D_LW_POSTINC(wv, w3);
+                            a30 = D2D_SDOT(a30, xa, wv); a31 = D2D_SDOT(a31, xb, wv); a32 = D2D_SDOT(a32, xc, wv);
+                        } while (x0 != seg_end);
+                        D2D_NEXT_SEGMENT()
+                    }
                 }
             } else
 #endif
@@ -174,18 +192,18 @@ D2D_INLINE void conv_run_4x3(const d2d_window_t *win, const d2d_pixel_run_t *run
                 uint8_t *const o0 = nc == 4 ? p0o + c : part[0];
                 uint8_t *const o1 = nc == 4 ? p1o + c : part[1];
                 uint8_t *const o2 = nc == 4 ? p2o + c : part[2];
-                o0[0] = (uint8_t)d2d_requant(a00, k0, l0, shift, lo, hi);
-                o1[0] = (uint8_t)d2d_requant(a01, k0, l0, shift, lo, hi);
-                o2[0] = (uint8_t)d2d_requant(a02, k0, l0, shift, lo, hi);
-                o0[1] = (uint8_t)d2d_requant(a10, k1, l1, shift, lo, hi);
-                o1[1] = (uint8_t)d2d_requant(a11, k1, l1, shift, lo, hi);
-                o2[1] = (uint8_t)d2d_requant(a12, k1, l1, shift, lo, hi);
-                o0[2] = (uint8_t)d2d_requant(a20, k2, l2, shift, lo, hi);
-                o1[2] = (uint8_t)d2d_requant(a21, k2, l2, shift, lo, hi);
-                o2[2] = (uint8_t)d2d_requant(a22, k2, l2, shift, lo, hi);
-                o0[3] = (uint8_t)d2d_requant(a30, k3, l3, shift, lo, hi);
-                o1[3] = (uint8_t)d2d_requant(a31, k3, l3, shift, lo, hi);
-                o2[3] = (uint8_t)d2d_requant(a32, k3, l3, shift, lo, hi);
+                o0[0] = (uint8_t)D2D_CONV_REQUANT(a00, k0, l0);
+                o1[0] = (uint8_t)D2D_CONV_REQUANT(a01, k0, l0);
+                o2[0] = (uint8_t)D2D_CONV_REQUANT(a02, k0, l0);
+                o0[1] = (uint8_t)D2D_CONV_REQUANT(a10, k1, l1);
+                o1[1] = (uint8_t)D2D_CONV_REQUANT(a11, k1, l1);
+                o2[1] = (uint8_t)D2D_CONV_REQUANT(a12, k1, l1);
+                o0[2] = (uint8_t)D2D_CONV_REQUANT(a20, k2, l2);
+                o1[2] = (uint8_t)D2D_CONV_REQUANT(a21, k2, l2);
+                o2[2] = (uint8_t)D2D_CONV_REQUANT(a22, k2, l2);
+                o0[3] = (uint8_t)D2D_CONV_REQUANT(a30, k3, l3);
+                o1[3] = (uint8_t)D2D_CONV_REQUANT(a31, k3, l3);
+                o2[3] = (uint8_t)D2D_CONV_REQUANT(a32, k3, l3);
                 if (nc < 4) {
                     for (int32_t j = 0; j < nc; j++) {
                         p0o[c + j] = part[0][j];
@@ -221,6 +239,7 @@ static int32_t window_class(const d2d_tile_geom_t *g, int32_t i0, int32_t i1, in
     win->x_jump = (int32_t)g->in_w * in_c - win->seg;
     win->w_jump = kw * in_c - win->seg;
     win->w_span = (i1 - i0 - 1) * kw * in_c + win->seg;
+    win->rows = i1 - i0;
     win->out_c = g->out_c;
     *fn = win->seg % 8 == 0 ? (lo0 ? (sgn ? run_s8_ch8_lo0 : run_u8_ch8_lo0) : (sgn ? run_s8_ch8 : run_u8_ch8))
         : win->seg % 4 == 0 ? (sgn ? run_s8_ch4 : run_u8_ch4)
@@ -245,6 +264,7 @@ typedef struct {
     const int8_t *w;
     const d2d_requant_t *rq;
     int sgn;
+    int32_t c_lo, c_hi; /* this core's output channels of every border pixel */
     d2d_pending_t slot[D2D_PENDING_SLOTS];
 } d2d_border_t;
 
@@ -262,14 +282,16 @@ static void flush_slot(d2d_border_t *b, d2d_pending_t *sl)
     run.x_list = sl->x;
     run.o_list = sl->o;
     run.cols = 1;
+    run.c_lo = run.c_first = b->c_lo;
+    run.c_hi = run.c_last = b->c_hi;
     fn(&win, &run, b->w + w_off, b->rq);
     sl->n = 0;
 }
 
-/* A window entirely in the padding: acc = 0. */
-static void empty_window_pixel(const d2d_tile_geom_t *g, const d2d_requant_t *rq, uint8_t *o)
+/* A window entirely in the padding: acc = 0 (channels [c_lo, c_hi)). */
+static void empty_window_pixel(const d2d_requant_t *rq, uint8_t *o, int32_t c_lo, int32_t c_hi)
 {
-    for (int32_t c = 0; c < g->out_c; c++)
+    for (int32_t c = c_lo; c < c_hi; c++)
         o[c] = (uint8_t)d2d_requant(0, rq->kappa[c], rq->lambda[c], rq->shift, rq->lo, rq->hi);
 }
 
@@ -285,7 +307,7 @@ static void push_border(d2d_border_t *b, const uint8_t *in, uint8_t *out, int32_
     uint32_t key;
     d2d_pending_t *sl = 0;
     if (i0 >= i1 || j0 >= j1) {
-        empty_window_pixel(g, b->rq, o);
+        empty_window_pixel(b->rq, o, b->c_lo, b->c_hi);
         return;
     }
     key = (uint32_t)i0 | (uint32_t)i1 << 8 | (uint32_t)j0 << 16 | (uint32_t)j1 << 24;
@@ -323,16 +345,22 @@ static void border_rect(d2d_border_t *b, const uint8_t *in, uint8_t *out, int32_
     }
 }
 
-/* This core's share of the output pixels. The interior ones (windows inside the tile) form a
- * rectangle, walked row-major and dealt out to the cores in whole blocks of 3 (so only the
- * very last block of the tile is partial). The border ones are put in an order that keeps
- * each window class together -- the rows above the interior, the columns left of it (column by
- * column), the columns right of it, the rows below -- and dealt out the same way. */
+/* This core's share of the work. The interior output pixels (windows inside the tile) form
+ * a rectangle, walked row-major in blocks of 3 (only the very last block of the tile is
+ * partial); its work items, (block, group of 4 output channels) in block-major order, are dealt
+ * out to the cores in contiguous, equal (+-1) runs, so a layer of few pixels but many channels
+ * still keeps every core busy. The border pixels are put in an order that keeps each window
+ * class together -- the rows above the interior, the columns left of it (column by column),
+ * the columns right of it, the rows below -- and shared as (pixel part, channel groups): with
+ * at least as many channel groups as cores every core takes all border pixels for its own
+ * groups, else the cores form groups x parts (parts = n_cores / groups) and each takes its
+ * part's blocks of 3 for one group. */
 static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
                          const d2d_requant_t *rq, uint8_t *out, int core_id, int n_cores, int sgn)
 {
     const int32_t in_h = g->in_h, in_w = g->in_w, in_c = g->in_c, out_w = g->out_w, out_c = g->out_c;
     const int32_t kh = g->kh, kw = g->kw, sh = g->sh, sw = g->sw, pt = g->pad_top, pl = g->pad_left;
+    const int32_t groups = (out_c + 3) / 4;
     /* interior rectangle [oh_lo, oh_hi) x [ow_lo, ow_hi), possibly empty */
     const int32_t oh_lo_raw = (pt + sh - 1) / sh, ow_lo_raw = (pl + sw - 1) / sw;
     const int32_t oh_hi_raw = in_h + pt >= kh ? (in_h + pt - kh) / sh + 1 : 0;
@@ -343,16 +371,22 @@ static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8
     const int32_t ow_hi = ow_hi_raw < ow_lo ? ow_lo : ow_hi_raw < out_w ? ow_hi_raw : out_w;
     const int32_t cols = ow_hi - ow_lo, n_interior = (oh_hi - oh_lo) * cols;
     if (n_interior > 0) {
-        int32_t b0, b1;
-        d2d_split((n_interior + 2) / 3, core_id, n_cores, &b0, &b1);
-        if (b1 > b0) {
-            const int32_t first = 3 * b0, last = 3 * b1 < n_interior ? 3 * b1 : n_interior;
+        int32_t i0, i1;
+        d2d_split((n_interior + 2) / 3 * groups, core_id, n_cores, &i0, &i1);
+        if (i1 > i0) {
+            const int32_t b0 = i0 / groups, b_last = (i1 - 1) / groups;
+            const int32_t first = 3 * b0, last = 3 * b_last + 3 < n_interior ? 3 * b_last + 3 : n_interior;
             const int32_t oh = oh_lo + first / cols, ow = ow_lo + first % cols;
+            const int32_t c_last = ((i1 - 1) % groups + 1) * 4;
             d2d_window_t win;
             void (*fn)(D2D_RUN_ARGS);
             d2d_pixel_run_t run;
             window_class(g, 0, kh, 0, kw, sgn, rq->lo == 0, &win, &fn);
             run.n = last - first;
+            run.c_lo = 0;
+            run.c_hi = out_c;
+            run.c_first = i0 % groups * 4;
+            run.c_last = c_last < out_c ? c_last : out_c;
             run.x_list = 0;
             run.o_list = 0;
             run.x = in + ((oh * sh - pt) * in_w + ow * sw - pl) * in_c;
@@ -368,15 +402,27 @@ static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8
     }
     {
         const int32_t out_h = g->out_h, n_border = out_h * out_w - n_interior;
-        int32_t b0, b1, first, last, index = 0;
+        const int32_t parts = groups >= n_cores ? 1 : n_cores / groups;
+        int32_t g0, g1, b0 = 0, b1 = 0, first, last, index = 0;
         d2d_border_t b;
-        d2d_split((n_border + 2) / 3, core_id, n_cores, &b0, &b1);
+        if (parts == 1) {
+            d2d_split(groups, core_id, n_cores, &g0, &g1);
+            b1 = (n_border + 2) / 3;
+        } else {
+            g0 = core_id / parts < groups ? core_id / parts : groups;
+            g1 = g0 < groups ? g0 + 1 : groups;
+            d2d_split((n_border + 2) / 3, core_id % parts, parts, &b0, &b1);
+        }
+        if (g1 <= g0 || b1 <= b0 || n_border == 0)
+            return;
         first = 3 * b0;
         last = 3 * b1 < n_border ? 3 * b1 : n_border;
         b.g = g;
         b.w = w;
         b.rq = rq;
         b.sgn = sgn;
+        b.c_lo = 4 * g0;
+        b.c_hi = 4 * g1 < out_c ? 4 * g1 : out_c;
         for (int32_t s = 0; s < D2D_PENDING_SLOTS; s++)
             b.slot[s].n = 0;
         border_rect(&b, in, out, 0, oh_lo, 0, out_w, 0, &index, first, last);

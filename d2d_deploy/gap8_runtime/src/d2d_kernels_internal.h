@@ -73,7 +73,7 @@ D2D_INLINE void d2d_split(int32_t n, int core_id, int n_cores, int32_t *start, i
 D2D_INLINE int32_t d2d_requant_clip(int32_t acc, int32_t kappa, int32_t lambda, int32_t shift, int32_t lo,
                                     int32_t hi, int lo0)
 {
-    const int32_t y = (kappa * acc + lambda) >> shift;
+    const int32_t y = d2d_add_sra(kappa * acc, lambda, shift);
     return lo0 ? d2d_clipu_r(y, hi) : d2d_clip(y, lo, hi);
 }
 #endif
