@@ -25,6 +25,8 @@
  *  D2D_HWLOOP_DOT4X1(...)   lp.setup loop of n iterations, each 1 activation word x 4 weight
  *                           words into 4 accumulators (the linear kernel's loop, see below)
  *  d2d_add_sra(x, y, s)     p.addN:         (x + y) >> s, arithmetic (s in 0..31; x + y as int32)
+ *  D2D_MUL_ADD_SRA3(a, b, c, k, l, s)  a = (k * a + l) >> s, likewise b and c (mul, p.addN; the
+ *                           3 muls first, so no p.addN waits on the mul just before it)
  *  D2D_HWLOOP_CONV4X3(...)  two nested lp.setup loops: a 4-channel x 3-pixel block of the
  *                           general conv over all window rows (see below)
  *  D2D_HWLOOP_C1X2(...)     lp.setup loop over output channels, each 2 outputs of a 3x3
@@ -260,6 +262,21 @@ D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
             a2 = sgn ? d2d_sdotsp4(a2, xa_, wc_) : d2d_sdotusp4(a2, xa_, wc_);           \
             a3 = sgn ? d2d_sdotsp4(a3, xa_, wd_) : d2d_sdotusp4(a3, xa_, wd_);           \
         }                                                                                \
+    } while (0)
+#endif
+
+#if defined(D2D_XPULP_IMPL_INSN)
+#define D2D_MUL_ADD_SRA3(a, b, c, k, l, s)                                                \
+    __asm__("mul %0, %0, %3\n\tmul %1, %1, %3\n\tmul %2, %2, %3\n\t"                    \
+            ".insn r 0x5b, 2, 0x20, %0, %4, %5\n\t.insn r 0x5b, 2, 0x20, %1, %4, %5\n\t"   \
+            ".insn r 0x5b, 2, 0x20, %2, %4, %5"                                          \
+            : "+&r"(a), "+&r"(b), "+&r"(c) : "r"(k), "r"(l), "r"(s))
+#else
+#define D2D_MUL_ADD_SRA3(a, b, c, k, l, s)                                                \
+    do {                                                                                 \
+        (a) = d2d_add_sra((k) * (a), (l), (s));                                          \
+        (b) = d2d_add_sra((k) * (b), (l), (s));                                          \
+        (c) = d2d_add_sra((k) * (c), (l), (s));                                          \
     } while (0)
 #endif
 

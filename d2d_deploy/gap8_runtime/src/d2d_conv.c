@@ -96,6 +96,59 @@ typedef struct {
         }                                                                               \
     } while (0)
 
+#ifdef D2D_USE_XPULP
+/* What the Xpulp block of whole window rows needs besides pointers (one per run). */
+typedef struct {
+    int32_t K, rows, words, xj; /* weight row bytes; window rows; words per row; x jump (bytes) */
+    const int32_t *kappa, *lambda;
+    int32_t shift, lo, hi;
+} d2d_block_consts_t;
+
+/* Output channels [c, c_stop) (c and c_stop multiples of 4) of the 3 pixels at x0..x2 (window
+ * starts, 4-byte aligned, windows unclipped) into o0..o2, 4 channels at a time through
+ * D2D_HWLOOP_CONV4X3, requantized 3 outputs at a time (D2D_MUL_ADD_SRA3). A
+ * function of its own (not inlined) so its loop keeps its values in registers. */
+D2D_INLINE void conv_groups_xpulp(const uint8_t *x0, const uint8_t *x1, const uint8_t *x2, uint8_t *o0,
+                                  uint8_t *o1, uint8_t *o2, const int8_t *w, int32_t c, int32_t c_stop,
+                                  const d2d_block_consts_t *bc, int sgn, int lo0)
+{
+    const int32_t K = bc->K, rows = bc->rows, words = bc->words, xj = bc->xj;
+    const int32_t shift = bc->shift, lo = lo0 ? 0 : bc->lo, hi = bc->hi;
+    const int32_t *kp = bc->kappa + c, *lp = bc->lambda + c;
+    const int8_t *w0 = w + c * K;
+    o0 += c; o1 += c; o2 += c;
+    for (; c < c_stop; c += 4) {
+        int32_t a00, a01, a02, a10, a11, a12, a20, a21, a22, a30, a31, a32;
+        D2D_HWLOOP_CONV4X3(rows, words, xj, sgn, x0, x1, x2, w0, w0 + K, w0 + 2 * K, w0 + 3 * K,
+                           a00, a01, a02, a10, a11, a12, a20, a21, a22, a30, a31, a32);
+#define D2D_RQ3(j, A, B, C)                                                             \
+        do {                                                                            \
+            const int32_t k_ = kp[j], l_ = lp[j];                                       \
+            int32_t t0_ = A, t1_ = B, t2_ = C;                                          \
+            D2D_MUL_ADD_SRA3(t0_, t1_, t2_, k_, l_, shift);                             \
+            o0[j] = (uint8_t)(lo0 ? d2d_clipu_r(t0_, hi) : d2d_clip(t0_, lo, hi));      \
+            o1[j] = (uint8_t)(lo0 ? d2d_clipu_r(t1_, hi) : d2d_clip(t1_, lo, hi));      \
+            o2[j] = (uint8_t)(lo0 ? d2d_clipu_r(t2_, hi) : d2d_clip(t2_, lo, hi));      \
+        } while (0)
+        D2D_RQ3(0, a00, a01, a02);
+        D2D_RQ3(1, a10, a11, a12);
+        D2D_RQ3(2, a20, a21, a22);
+        D2D_RQ3(3, a30, a31, a32);
+#undef D2D_RQ3
+        w0 += 4 * K; kp += 4; lp += 4;
+        o0 += 4; o1 += 4; o2 += 4;
+    }
+}
+
+#define D2D_GROUPS_ARGS                                                                 \
+    const uint8_t *x0, const uint8_t *x1, const uint8_t *x2, uint8_t *o0, uint8_t *o1, uint8_t *o2, \
+        const int8_t *w, int32_t c, int32_t c_stop, const d2d_block_consts_t *bc
+D2D_NOINLINE void groups_u8_lo0(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 0, 1); }
+D2D_NOINLINE void groups_u8(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 0, 0); }
+D2D_NOINLINE void groups_s8_lo0(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 1, 1); }
+D2D_NOINLINE void groups_s8(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 1, 0); }
+#endif
+
 /* The requantization of one accumulator in conv_run_4x3 (Xpulp: p.addN and the clip). */
 #ifdef D2D_USE_XPULP
 #define D2D_CONV_REQUANT(acc, k, l) d2d_requant_clip((acc), (k), (l), shift, lo, hi, lo0)
@@ -119,6 +172,15 @@ D2D_INLINE void conv_run_4x3(const d2d_window_t *win, const d2d_pixel_run_t *run
     const uint8_t *x = run->x, *xr = run->x_list ? run->x : run->x - run->col * x_step;
     uint8_t *o = run->o, *or_ = run->x_list ? run->o : run->o - run->col * o_step;
     int32_t col = run->col, untaken = run->n;
+#ifdef D2D_USE_XPULP
+    /* unclipped window rows, word-aligned weight rows and jumps: blocks of full channel groups
+     * go through groups_* (the pixels' alignment is checked per block) */
+    const int fast = ch >= 4 && wj == 0 && ((K | xj | (int32_t)(uintptr_t)w) & 3) == 0;
+    void (*const groups)(D2D_GROUPS_ARGS) = sgn ? (lo0 ? groups_s8_lo0 : groups_s8) : (lo0 ? groups_u8_lo0 : groups_u8);
+    d2d_block_consts_t bc;
+    bc.K = K; bc.rows = win->rows; bc.words = seg >> 2; bc.xj = xj;
+    bc.kappa = rq->kappa; bc.lambda = rq->lambda; bc.shift = rq->shift; bc.lo = rq->lo; bc.hi = rq->hi;
+#endif
     for (int32_t left = run->n; left > 0; left -= 3) {
         const int32_t c_begin = left == run->n ? run->c_first : run->c_lo;
         const int32_t c_stop = left <= 3 ? run->c_last : run->c_hi;
@@ -133,7 +195,16 @@ D2D_INLINE void conv_run_4x3(const d2d_window_t *win, const d2d_pixel_run_t *run
             if (left > 1) D2D_TAKE_PIXEL(p1x, p1o); else { p1x = p0x; p1o = p0o; }
             if (left > 2) D2D_TAKE_PIXEL(p2x, p2o); else { p2x = p1x; p2o = p1o; }
         }
-        for (int32_t c = c_begin; c < c_stop; c += 4) {
+        int32_t c = c_begin;
+#ifdef D2D_USE_XPULP
+        if (fast && (((uintptr_t)p0x | (uintptr_t)p1x | (uintptr_t)p2x) & 3u) == 0) {
+            const int32_t full = c_stop - c_begin >= 4 ? c_begin + ((c_stop - c_begin) & ~3) : c_begin;
+            if (full > c_begin)
+                groups(p0x, p1x, p2x, p0o, p1o, p2o, w, c_begin, full, &bc);
+            c = full;
+        }
+#endif
+        for (; c < c_stop; c += 4) {
             const int32_t nc = out_c - c < 4 ? out_c - c : 4;
             const int8_t *w0 = w + c * K;
             const int8_t *w1 = nc > 1 ? w0 + K : w0, *w2 = nc > 2 ? w1 + K : w1, *w3 = nc > 3 ? w2 + K : w2;
