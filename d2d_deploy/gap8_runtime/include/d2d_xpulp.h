@@ -31,6 +31,7 @@
  *                           general conv over all window rows (see below)
  *  D2D_HWLOOP_C1X2(...)     lp.setup loop over output channels, each 2 outputs of a 3x3
  *                           single-input-channel window, requantized and stored (conv1's loop)
+ *  D2D_HWLOOP_C1X4(...)     the same for 4 pixels (conv1's interior)
  */
 #ifndef D2D_XPULP_H
 #define D2D_XPULP_H
@@ -470,6 +471,82 @@ D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
             *(o1)++ = (uint8_t)(lo0 ? d2d_clipu_r(sb_, (hi)) : d2d_clip(sb_, (lo), (hi))); \
             (rec) += 5;                                                                  \
         }                                                                                \
+    } while (0)
+#endif
+
+/* D2D_HWLOOP_C1X4(n, sgn, lo0, rec, a, b, c, d, o, os, shift, lo, hi): D2D_HWLOOP_C1X2 for four
+ * pixels A..D (a, b, c, d: arrays of their 3 row words), stored at o, o + os, o + 2 os, o + 3 os
+ * (os: the output pixel stride, bytes), o advanced by 1 byte per channel. On Debian GCC: one
+ * hardware loop of 5 p.lw, 12 dot products, 4 mul, 4 p.addN, the clamps and 4 stores (register-
+ * offset p.sb for B..D: sb rs2, rs3(rs1) = rs3 rs2 rs1 100 ... 0100011 with rs3 in the rd field). */
+#if defined(D2D_XPULP_IMPL_INSN)
+#define D2D_XPULP_C1X4_HALF(dot, sdot, clamp, P, Q)                                      \
+    ".insn r 0x57, 1, " dot ", %[sa], %[" P "0], %[wa]\n\t"                              \
+    ".insn r 0x57, 1, " dot ", %[sb], %[" Q "0], %[wa]\n\t"                              \
+    ".insn r 0x57, 1, " sdot ", %[sa], %[" P "1], %[wb]\n\t"                             \
+    ".insn r 0x57, 1, " sdot ", %[sb], %[" Q "1], %[wb]\n\t"                             \
+    ".insn r 0x57, 1, " sdot ", %[sa], %[" P "2], %[wc]\n\t"                             \
+    ".insn r 0x57, 1, " sdot ", %[sb], %[" Q "2], %[wc]\n\t"                             \
+    "mul %[sa], %[sa], %[k]\n\t"                                                         \
+    "mul %[sb], %[sb], %[k]\n\t"                                                         \
+    ".insn r 0x5b, 2, 0x20, %[sa], %[l], %[sh]\n\t"                                      \
+    ".insn r 0x5b, 2, 0x20, %[sb], %[l], %[sh]\n\t"                                      \
+    clamp
+#define D2D_XPULP_C1X4_ASM(dot, sdot, clamp, body, N_, REC_, A_, B_, C_, D_, O_, OS_, SH_, LO_, HI_) \
+    do {                                                                                 \
+        uint32_t wa_, wb_, wc_, k_, l_;                                                  \
+        int32_t sa_, sb_;                                                                \
+        const int32_t os1_ = (OS_), os2_ = 2 * (OS_), os3_ = 3 * (OS_);                  \
+        __asm__ volatile(".option push\n\t.option norvc\n\t"                             \
+                         ".insn i 0x7b, 4, x0, %[cnt], " body "\n\t"                     \
+                         ".insn i 0x0b, 2, %[wa], %[rec], 4\n\t"                         \
+                         ".insn i 0x0b, 2, %[wb], %[rec], 4\n\t"                         \
+                         ".insn i 0x0b, 2, %[wc], %[rec], 4\n\t"                         \
+                         ".insn i 0x0b, 2, %[k], %[rec], 4\n\t"                          \
+                         ".insn i 0x0b, 2, %[l], %[rec], 4\n\t"                          \
+                         D2D_XPULP_C1X4_HALF(dot, sdot, clamp, "a", "b")                 \
+                         "sb %[sa], 0(%[o])\n\t"                                         \
+                         ".insn r 0x23, 4, 0, %[os1], %[o], %[sb]\n\t"                   \
+                         D2D_XPULP_C1X4_HALF(dot, sdot, clamp, "c", "d")                 \
+                         ".insn r 0x23, 4, 0, %[os2], %[o], %[sa]\n\t"                   \
+                         ".insn r 0x23, 4, 0, %[os3], %[o], %[sb]\n\t"                   \
+                         "addi %[o], %[o], 1\n\t"                                        \
+                         ".option pop"                                                   \
+                         : [rec] "+r"(REC_), [o] "+r"(O_), [wa] "=&r"(wa_), [wb] "=&r"(wb_), \
+                           [wc] "=&r"(wc_), [k] "=&r"(k_), [l] "=&r"(l_), [sa] "=&r"(sa_), \
+                           [sb] "=&r"(sb_)                                               \
+                         : [cnt] "r"(N_), [a0] "r"((A_)[0]), [a1] "r"((A_)[1]), [a2] "r"((A_)[2]), \
+                           [b0] "r"((B_)[0]), [b1] "r"((B_)[1]), [b2] "r"((B_)[2]),         \
+                           [c0] "r"((C_)[0]), [c1] "r"((C_)[1]), [c2] "r"((C_)[2]),         \
+                           [d0] "r"((D_)[0]), [d1] "r"((D_)[1]), [d2] "r"((D_)[2]),         \
+                           [os1] "r"(os1_), [os2] "r"(os2_), [os3] "r"(os3_), [sh] "r"(SH_), \
+                           [hi] "r"(HI_) LO_                                              \
+                         : "memory");                                                    \
+    } while (0)
+/* lp.setup uimm = 2 x the body's instruction count: 34 with p.clipu, 38 with p.max + p.min */
+#define D2D_HWLOOP_C1X4(n, sgn, lo0, rec, a, b, c, d, o, os, shift, lo, hi)              \
+    do {                                                                                 \
+        if (sgn && lo0)                                                                  \
+            D2D_XPULP_C1X4_ASM("0x4c", "0x5c", D2D_XPULP_C1X2_CLIPU, "68", n, rec, a, b, c, d, o, os, shift, , hi); \
+        else if (sgn)                                                                    \
+            D2D_XPULP_C1X4_ASM("0x4c", "0x5c", D2D_XPULP_C1X2_MAXMIN, "76", n, rec, a, b, c, d, o, os, shift, \
+                               D2D_XPULP_LO_OPERAND(lo), hi);                            \
+        else if (lo0)                                                                    \
+            D2D_XPULP_C1X4_ASM("0x44", "0x54", D2D_XPULP_C1X2_CLIPU, "68", n, rec, a, b, c, d, o, os, shift, , hi); \
+        else                                                                             \
+            D2D_XPULP_C1X4_ASM("0x44", "0x54", D2D_XPULP_C1X2_MAXMIN, "76", n, rec, a, b, c, d, o, os, shift, \
+                               D2D_XPULP_LO_OPERAND(lo), hi);                            \
+    } while (0)
+#define D2D_XPULP_LO_OPERAND(lo) , [lo] "r"(lo)
+#else
+#define D2D_HWLOOP_C1X4(n, sgn, lo0, rec, a, b, c, d, o, os, shift, lo, hi)              \
+    do {                                                                                 \
+        uint8_t *o1_ = (o) + (os), *o2_ = (o) + 2 * (os), *o3_ = (o) + 3 * (os), *oa_ = (o); \
+        const uint32_t *ra_ = (rec), *rb_ = (rec);                                       \
+        D2D_HWLOOP_C1X2(n, sgn, lo0, ra_, (a)[0], (a)[1], (a)[2], (b)[0], (b)[1], (b)[2], oa_, o1_, shift, lo, hi); \
+        D2D_HWLOOP_C1X2(n, sgn, lo0, rb_, (c)[0], (c)[1], (c)[2], (d)[0], (d)[1], (d)[2], o2_, o3_, shift, lo, hi); \
+        (o) += (n);                                                                      \
+        (rec) += 5 * (n);                                                                \
     } while (0)
 #endif
 

@@ -181,9 +181,9 @@ D2D_INLINE void c1_border(const d2d_tile_geom_t *g, const uint8_t *in, const int
 /* Xpulp path of the single-input-channel 3x3 stride-1 conv, output row oh (the caller
  * guarantees in_w >= 4): a window row is 3 input bytes, read as one word (unaligned lw) whose
  * 4th lane meets a zero weight lane, so an output is 3 dot products of (window-row word, packed
- * weight-row word). The interior columns [ow_lo, ow_end) go 2 pixels a pass, whose 6 words
- * serve every channel through one hardware loop (D2D_HWLOOP_C1X2) over the channels' records
- * (3 packed weight words, kappa, lambda). Every other column (the border ones, and the last
+ * weight-row word). The interior columns [ow_lo, ow_end) go 4 pixels a pass (the rest 2), whose
+ * 12 (6) words serve every channel through one hardware loop (D2D_HWLOOP_C1X4, _C1X2) over the
+ * channels' records (3 packed weight words, kappa, lambda). Every other column (the border ones, and the last
  * interior one, whose 4th lane lies past the row) reads its words at the column a =
  * clamp(q0, 0, in_w - 4) nearest its window start q0 with the weight lanes moved by
  * d = q0 - a (padding columns are then never read, and meet zero weight lanes). Rows in the
@@ -217,7 +217,23 @@ D2D_INLINE void c1_row_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const 
             const int32_t q = ow_lo - pl;
             const uint8_t *p0 = rows[0] + q, *p1 = rows[1] + q, *p2 = rows[2] + q;
             uint8_t *o = out + (oh * out_w + ow_lo) * out_c + c0;
-            for (int32_t n = ow_end - ow_lo; n > 0; n -= 2) {
+            int32_t n = ow_end - ow_lo;
+            for (; n >= 4; n -= 4) {
+                uint32_t wa[3], wb[3], wc[3], wd[3];
+                const uint8_t *p[3] = {p0, p1, p2};
+                for (int32_t i = 0; i < 3; i++) {
+                    wa[i] = d2d_lw_unaligned(p[i]);
+                    wb[i] = d2d_lw_unaligned(p[i] + 1);
+                    wc[i] = d2d_lw_unaligned(p[i] + 2);
+                    wd[i] = d2d_lw_unaligned(p[i] + 3);
+                }
+                const uint32_t *rp = rec;
+                uint8_t *oo = o;
+                D2D_HWLOOP_C1X4(nc, sgn, lo0, rp, wa, wb, wc, wd, oo, out_c, shift, lo, hi);
+                p0 += 4; p1 += 4; p2 += 4;
+                o += 4 * out_c;
+            }
+            for (; n > 0; n -= 2) {
                 const uint32_t a0 = d2d_lw_unaligned(p0), a1 = d2d_lw_unaligned(p1), a2 = d2d_lw_unaligned(p2);
                 /* a last single pixel computes A twice (same bytes to the same place) */
                 const int32_t db = n > 1 ? 1 : 0;
