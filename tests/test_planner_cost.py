@@ -18,28 +18,28 @@ def geom_of(graph, name):
 
 def test_pinned_fcnn_conv2_full_layer_tile():
     # conv2: 160x160x8 -> 80x80x8, 3x3 s2. Window row = 3 x 8 = 24 bytes = 6 SIMD steps of 19
-    # cycles; 3 rows x (4 + 114) + 12 requants x 5 + 25 = 439 cycles per 4-channel x 3-pixel block.
-    # 6,400 pixels / 8 cores = 800 -> 267 blocks x 2 channel groups x 439 + 800 x 6 = 239,226;
-    # x 1.10 TCDM contention + 300 tile overhead = 263,448.6 cycles.
+    # cycles; 3 rows x (2 + 114) + 12 requants x 4 + 40 = 436 cycles per 4-channel x 3-pixel block.
+    # 6,400 pixels -> 2,134 blocks x 2 channel groups = 4,268 items / 8 cores = 534 per core:
+    # 534 x 436 + 800 pixels x 60 = 280,824; x 1.10 TCDM contention + 300 tile overhead = 309,206.4.
     g = geom_of(fcnn_graph(), "conv2")
-    assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(263_448.6)
-    # on one core: no contention, 6,400 pixels -> 2,134 blocks
-    assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(2134 * 2 * 439 + 6400 * 6 + 300)
+    assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(309_206.4)
+    # on one core: no contention, all 4,268 items and 6,400 pixels
+    assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(4268 * 436 + 6400 * 60 + 300)
 
 
 def test_pinned_fcnn_conv5_full_layer_tile():
-    # conv5: 1x1, 32 -> 32 on 20x20. Window = 32 bytes = 8 SIMD steps: 4 + 152 + 60 + 25 = 241
-    # per block; 400 / 8 = 50 pixels -> 17 blocks x 8 groups x 241 + 50 x 6 = 33,076;
-    # x 1.10 + 300 = 36,683.6.
+    # conv5: 1x1, 32 -> 32 on 20x20. Window = 32 bytes = 8 SIMD steps: (2 + 152) + 48 + 40 = 242
+    # per block; 400 pixels -> 134 blocks x 8 groups = 1,072 items / 8 = 134 x 242 + 50 x 60
+    # = 35,428; x 1.10 + 300 = 39,270.8.
     g = geom_of(fcnn_graph(), "conv5")
-    assert cost.tile_compute_cycles(g, 20, 20, 32, 8) == pytest.approx(36_683.6)
+    assert cost.tile_compute_cycles(g, 20, 20, 32, 8) == pytest.approx(39_270.8)
 
 
 def test_pinned_single_channel_layer1_tile():
-    # conv1: 3x3 s1, 1 -> 8: sliding-window kernel, rows over cores: 8 rows / 8 = 1 row per core,
-    # 8 channels x (160 x 18 + 40) = 23,360; x 1.10 + 300 = 25,996.
+    # conv1: 3x3 s1, 1 -> 8: the single-input-channel kernel, rows over cores: 8 rows / 8 = 1 row
+    # per core, 8 channels x (160 x 10 + 125) = 13,800; x 1.10 + 300 = 15,480.
     g = geom_of(fcnn_graph(), "conv1")
-    assert cost.tile_compute_cycles(g, 8, 160, 8, 8) == pytest.approx(25_996)
+    assert cost.tile_compute_cycles(g, 8, 160, 8, 8) == pytest.approx(15_480)
 
 
 def test_double_buffered_layer_time():

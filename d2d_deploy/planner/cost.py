@@ -1,20 +1,28 @@
 """GAP8 cycle ESTIMATE for a tiled layer (cluster cycles). A model, not a measurement.
 
 It models the kernels of gap8_runtime as documented in gap8_runtime/include/d2d_kernels.h and
-src/d2d_conv.c (built with D2D_USE_XPULP for GAP8); none of the constants below is fitted to a
-measurement, each is a named guess of instruction counts:
+src/d2d_conv.c, src/d2d_conv_plane.c (built with D2D_USE_XPULP for GAP8); none of the constants
+below is fitted to a measurement, each is a named count of the instructions the kernels execute
+(read off their GVSoC instruction traces):
 - General and pointwise conv: direct convolution (no im2col copy: kernels.scratch_bytes is 0),
-  output pixels split over the cores in row-major order, interior pixels in blocks of 4 output
-  channels x CONV_BLOCK_PIXELS (3) pixels. Per 4 bytes of a window row (kw*Cin contiguous in
-  HWC): 12 sdotp (4 int8 MAC each) + 7 loads = STEP_SIMD cycles for 48 MAC (2.5 MAC/cycle per
-  core) when Cin % 4 == 0 (word-aligned rows); otherwise and for row leftovers, byte steps of
-  STEP_SCALAR cycles for 12 MAC. C_out % 4 leftovers cost a full 4-channel group. Pixels whose
-  window the padding clips run through the same blocked loop on shorter row segments and are
-  costed as interior pixels. Requantization REQUANT cycles per output.
-- Single-input-channel 3x3 stride-1 conv (FCNN layer 1) and depthwise 3x3 stride-1: output rows
-  split over cores, a sliding 3x3 window with the 9 weights in registers, PLANE_ELEM cycles per
-  output element (+ PLANE_ROW_OVH per channel row); other depthwise shapes DW_MAC cycles per
-  MAC + REQUANT.
+  interior pixels in blocks of CONV_BLOCK_PIXELS (3) output pixels x 4 output channels, the
+  (block, channel group) work items dealt out to the cores in equal runs. Per 4 bytes of a
+  window row (kw*Cin contiguous in HWC): one iteration of a hardware loop of 12 sdotp (4 int8
+  MAC each) + 7 loads = STEP_SIMD cycles for 48 MAC (2.5 MAC/cycle per core) when Cin % 4 == 0
+  (word-aligned rows); otherwise and for row leftovers, byte steps of STEP_SCALAR cycles for 12
+  MAC. SEGMENT_OVH per window row (inner loop setup, the jump to the next row), GROUP_OVH per
+  block and group (accumulator zeroing, kappa/lambda loads, pointers), CONV_REQUANT per output
+  (mul, p.addN, clip, store), PIXEL_OVH per pixel (the block's pixel walk, the call of the
+  channel-group loop and its register saves). C_out % 4 leftovers cost a full 4-channel group.
+  Pixels whose window the padding clips run through the same blocked loop on shorter row
+  segments and are costed as interior pixels.
+- Single-input-channel 3x3 stride-1 conv (FCNN layer 1): output rows split over cores; every
+  window row is one (unaligned) word against a packed weight word, 4 pixels a pass through a
+  hardware loop over the channels (5 loads, 12 sdotp, 4 requantizations): C1_ELEM cycles per
+  output element + C1_ROW_OVH per channel row (its weight records, the 3 edge columns).
+  Depthwise 3x3 stride-1: a sliding 3x3 window with the 9 weights in registers, PLANE_ELEM
+  cycles per output element (+ PLANE_ROW_OVH per channel row); other depthwise shapes DW_MAC
+  cycles per MAC + REQUANT.
 - Max/average pool (split over output pixels): 2 cycles per window element (scalar) + REQUANT
   for average. Add (split over elements): ADD_ELEM cycles per element. Linear (split over
   output channels): 3 cycles per 4 MAC (sdotp + 2 loads). Decode: one core, DECODE_CELL cycles
@@ -29,9 +37,8 @@ measurement, each is a named guess of instruction counts:
   compute, so a layer of n tiles costs d/n + max(c, d*(n-1)/n) (c, d: total compute and DMA
   cycles; the first load and last store are exposed); single-buffered: c + d.
 - The peak is cores x 4 int8 MAC per cycle (one sdotp per core per cycle) = 32 MAC/cycle.
-With these figures a 3x3 conv 16 -> 32 channels runs at ~16 MAC/cycle on 8 cores (the ~15
-of PULP-NN on favourable shapes), FCNN layer 1 (one input channel, scalar sliding window) at
-~3.5 MAC/cycle, the 3-channel head at ~5.
+With these figures a 3x3 conv 16 -> 32 channels (34x34, unpadded) runs at ~15 MAC/cycle on 8
+cores, FCNN layer 1 (one input channel) at ~6 MAC/cycle, the 3-channel head at ~3.5.
 Not modelled: the per-class setup of clipped border windows, instruction-cache misses, the
 FC side (camera, frame hand-over, cluster start-up) and L3 traffic; DMA rates are in cluster
 cycles whatever the FC/cluster clock ratio. fps = cluster clock / estimated cycles per frame.
@@ -45,13 +52,16 @@ from d2d_deploy.planner.tiler import AxisOptions, LayerGeometry
 
 LABEL = "ESTIMATE"
 CONV_BLOCK_PIXELS = 3  # D2D_CONV_BLOCK_PIXELS in gap8_runtime/include/d2d_kernels.h
-STEP_SIMD = 19  # 4 window bytes x 4 channels x 3 pixels: 12 sdotp + 3 + 4 loads
+STEP_SIMD = 19  # 4 window bytes x 4 channels x 3 pixels: 12 sdotp + 3 + 4 loads (hardware loop)
 STEP_SCALAR = 19  # 1 window byte: 12 mac + 7 loads
-SEGMENT_OVH = 4  # per window row of a block: pointer jumps, loop setup
-GROUP_OVH = 25  # per 4-channel group of a block: weight pointers, accumulators, kappa/lambda loads
-PIXEL_OVH = 6  # per output pixel: interior test, pointer arithmetic
-REQUANT = 5  # mul, add, shift, clamp, store
-PLANE_ELEM = 18  # sliding 3x3 window: 3 loads + 9 mac + requant + pointer bumps
+SEGMENT_OVH = 2  # per window row of a block: inner lp.setup, the add to the next row
+GROUP_OVH = 40  # per 4-channel group of a block: 12 accumulator zeroings, 8 kappa/lambda loads, pointers
+PIXEL_OVH = 60  # per output pixel: a third of a block's pixel walk, call and register saves
+CONV_REQUANT = 4  # general conv: mul, p.addN (add + shift), p.clipu, store
+REQUANT = 5  # other kernels: mul, add, shift, clamp, store
+C1_ELEM = 10  # single-input-channel 3x3: (5 loads + 12 sdotp + 16 requant + 1) / 4 pixels + the pass's loads
+C1_ROW_OVH = 125  # per channel row: its weight record, 3 edge columns with lane-moved records
+PLANE_ELEM = 18  # depthwise sliding 3x3 window: 3 loads + 9 mac + requant + pointer bumps
 PLANE_ROW_OVH = 40  # per channel row: 9 weights x kappa, row pointers
 DW_MAC = 3
 ROW_OVH = 20
@@ -84,12 +94,13 @@ def _conv_block_group(geom: LayerGeometry) -> int:
     seg = kw * cin
     simd_bytes = (seg // 4) * 4 if cin % 4 == 0 else 0
     steps = (simd_bytes // 4) * STEP_SIMD + (seg - simd_bytes) * STEP_SCALAR
-    return kh * (SEGMENT_OVH + steps) + 4 * CONV_BLOCK_PIXELS * REQUANT + GROUP_OVH
+    return kh * (SEGMENT_OVH + steps) + 4 * CONV_BLOCK_PIXELS * CONV_REQUANT + GROUP_OVH
 
 
 def _conv_tile(geom: LayerGeometry, th, tw, tc, cores):
-    pixels = _ceil_div(th * tw, cores)
-    return _ceil_div(pixels, CONV_BLOCK_PIXELS) * _ceil_div(tc, 4) * _conv_block_group(geom) + pixels * PIXEL_OVH
+    """The slowest core's share: equal runs of (3-pixel block, 4-channel group) items."""
+    items = _ceil_div(th * tw, CONV_BLOCK_PIXELS) * _ceil_div(tc, 4)
+    return _ceil_div(items, cores) * _conv_block_group(geom) + _ceil_div(th * tw, cores) * PIXEL_OVH
 
 
 def tile_compute_cycles(geom: LayerGeometry, th, tw, tc, cores: int):
@@ -97,7 +108,9 @@ def tile_compute_cycles(geom: LayerGeometry, th, tw, tc, cores: int):
     kh, kw = geom.kernel
     rows = _ceil_div(th, cores)
     pixels = _ceil_div(th * tw, cores)
-    if geom.op in ("conv", "dwconv") and _uses_plane(geom):
+    if geom.op == "conv" and _uses_plane(geom):
+        work = rows * tc * (tw * C1_ELEM + C1_ROW_OVH)
+    elif geom.op == "dwconv" and _uses_plane(geom):
         work = rows * tc * (tw * PLANE_ELEM + PLANE_ROW_OVH)
     elif geom.op == "conv":
         work = _conv_tile(geom, th, tw, tc, cores)
