@@ -140,6 +140,36 @@ D2D_INLINE void conv_groups_xpulp(const uint8_t *x0, const uint8_t *x1, const ui
     }
 }
 
+/* All blocks of a rectangle-walk run (run->x_list == 0) whose pixels and jumps are 4-byte
+ * aligned and whose out_c is a multiple of 4: the pixel walk of conv_run_4x3 and
+ * conv_groups_xpulp per block, in one function, so the walk's state stays in registers and the
+ * register saves are paid once per run. */
+D2D_INLINE void conv_blocks_xpulp(const d2d_pixel_run_t *run, const int8_t *w, const d2d_block_consts_t *bc,
+                                  int sgn, int lo0)
+{
+    const int32_t cols = run->cols, x_step = run->x_step, o_step = run->o_step;
+    const int32_t x_row = run->x_row, o_row = run->o_row, c_lo = run->c_lo, c_hi = run->c_hi;
+    const uint8_t *x = run->x, *xr = run->x - run->col * x_step;
+    uint8_t *o = run->o, *or_ = run->o - run->col * o_step;
+    int32_t col = run->col, untaken = run->n;
+    for (int32_t left = run->n; left > 0; left -= 3) {
+        const int32_t c_begin = left == run->n ? run->c_first : c_lo;
+        const int32_t c_stop = left <= 3 ? run->c_last : c_hi;
+        const uint8_t *p0x, *p1x, *p2x;
+        uint8_t *p0o, *p1o, *p2o;
+        D2D_TAKE_PIXEL(p0x, p0o);
+        if (left > 1) D2D_TAKE_PIXEL(p1x, p1o); else { p1x = p0x; p1o = p0o; }
+        if (left > 2) D2D_TAKE_PIXEL(p2x, p2o); else { p2x = p1x; p2o = p1o; }
+        conv_groups_xpulp(p0x, p1x, p2x, p0o, p1o, p2o, w, c_begin, c_stop, bc, sgn, lo0);
+    }
+}
+
+#define D2D_BLOCKS_ARGS const d2d_pixel_run_t *run, const int8_t *w, const d2d_block_consts_t *bc
+D2D_NOINLINE void blocks_u8_lo0(D2D_BLOCKS_ARGS) { conv_blocks_xpulp(run, w, bc, 0, 1); }
+D2D_NOINLINE void blocks_u8(D2D_BLOCKS_ARGS) { conv_blocks_xpulp(run, w, bc, 0, 0); }
+D2D_NOINLINE void blocks_s8_lo0(D2D_BLOCKS_ARGS) { conv_blocks_xpulp(run, w, bc, 1, 1); }
+D2D_NOINLINE void blocks_s8(D2D_BLOCKS_ARGS) { conv_blocks_xpulp(run, w, bc, 1, 0); }
+
 #define D2D_GROUPS_ARGS                                                                 \
     const uint8_t *x0, const uint8_t *x1, const uint8_t *x2, uint8_t *o0, uint8_t *o1, uint8_t *o2, \
         const int8_t *w, int32_t c, int32_t c_stop, const d2d_block_consts_t *bc
@@ -180,6 +210,10 @@ D2D_INLINE void conv_run_4x3(const d2d_window_t *win, const d2d_pixel_run_t *run
     d2d_block_consts_t bc;
     bc.K = K; bc.rows = win->rows; bc.words = seg >> 2; bc.xj = xj;
     bc.kappa = rq->kappa; bc.lambda = rq->lambda; bc.shift = rq->shift; bc.lo = rq->lo; bc.hi = rq->hi;
+    if (fast && run->x_list == 0 && out_c % 4 == 0 && (((uintptr_t)run->x | (uintptr_t)x_step | (uintptr_t)x_row) & 3u) == 0) {
+        (sgn ? (lo0 ? blocks_s8_lo0 : blocks_s8) : (lo0 ? blocks_u8_lo0 : blocks_u8))(run, w, &bc);
+        return;
+    }
 #endif
     for (int32_t left = run->n; left > 0; left -= 3) {
         const int32_t c_begin = left == run->n ? run->c_first : run->c_lo;
