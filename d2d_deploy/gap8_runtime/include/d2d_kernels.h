@@ -21,8 +21,10 @@
  *    arguments except core_id.
  *  - Alignment: kappa and lambda must be 4-byte aligned; activations and weights
  *    may have any alignment (word-wide paths check alignment at run time).
- *  - The portable C99 path is the default; -DD2D_USE_XPULP selects the GAP8 Xpulp SIMD
- *    builtins (sdotp) in the inner loops of conv / pointwise / linear (same results).
+ *  - The portable C99 path is the default; -DD2D_USE_XPULP selects the GAP8 Xpulp path of
+ *    conv / pointwise / single-input-channel conv / linear (same results): 4-lane dot products,
+ *    post-increment and register-offset loads and stores, hardware loops (whole inner loops as
+ *    one asm block on Debian's GCC), p.addN + p.clipu requantization (d2d_xpulp.h).
  *
  * Which kernel a layer uses (d2d_deploy/kernel_select.py `kernel_function` is the one rule):
  *   conv, kh == kw == 1            -> d2d_conv1x1_*     (pointwise)
@@ -87,14 +89,17 @@ typedef struct d2d_add_params {
  * rq      requantization (kappa/lambda: g->out_c entries each).
  * out     output tile, g->out_h * g->out_w * g->out_c bytes.
  * Work split (d2d_conv2d_*, d2d_conv1x1_*): the interior output pixels (windows clear of the
- * padding) in row-major order, dealt out as contiguous runs of whole 3-pixel blocks, and the
- * border pixels, ordered to keep each clipped-window class together, dealt out the same way;
- * d2d_conv2d_c1_* and d2d_dwconv2d_*: contiguous ranges of output rows. */
+ * padding), row-major in 3-pixel blocks, as work items (block, group of 4 output channels)
+ * dealt out in contiguous equal runs; the border pixels, ordered to keep each clipped-window
+ * class together: with at least n_cores channel groups every core takes them all for its own
+ * groups, else the cores form groups x (n_cores / groups) parts and each takes one part's
+ * blocks for one group; d2d_conv2d_c1_* and d2d_dwconv2d_*: contiguous ranges of output rows. */
 
 /* General conv: direct convolution, 4 output channels x D2D_CONV_BLOCK_PIXELS output pixels
  * register-blocked over the kh window rows of kw*in_c contiguous bytes, read in place (no
  * im2col copy). Windows clipped by the padding are blocked by class (top row, left column,
- * ...) through the same loop. Fastest when kw*in_c % 8 == 0 and lo == 0 (then % 4). */
+ * ...) through the same loop. Fastest when in_c % 4 == 0 and out_c % 4 == 0 (Xpulp: a block's
+ * whole window in one pair of nested hardware loops) and lo == 0. */
 void d2d_conv2d_u8_s8(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
                       const d2d_requant_t *rq, void *out, int core_id, int n_cores);
 void d2d_conv2d_s8_s8(const d2d_tile_geom_t *g, const int8_t *in, const int8_t *w,
@@ -110,8 +115,9 @@ void d2d_conv1x1_s8_s8(const d2d_tile_geom_t *g, const int8_t *in, const int8_t 
 
 /* Single-input-channel conv (in_c == 1, e.g. FCNN layer 1, 3x3 1 -> 8 on the grey image):
  * 3x3 stride 1 holds a channel's 9 weights (times kappa) in registers and slides along each
- * output row, loading each input column once; other shapes run d2d_conv2d_*. Split over
- * output rows. */
+ * output row, loading each input column once (Xpulp: every window row is one word against a
+ * packed weight word, 4 pixels a pass through a hardware loop over the channels, tiles at least
+ * 4 columns wide); other shapes run d2d_conv2d_*. Split over output rows. */
 void d2d_conv2d_c1_u8_s8(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
                          const d2d_requant_t *rq, void *out, int core_id, int n_cores);
 void d2d_conv2d_c1_s8_s8(const d2d_tile_geom_t *g, const int8_t *in, const int8_t *w,
