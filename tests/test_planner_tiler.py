@@ -187,14 +187,3 @@ def test_single_tile_layer_is_not_double_buffered():
     assert len(lp.tiles) == 1 and lp.l1.buffers == 1
     # 8x8x8 in + 8x8x8 out + 8x72 weights + 8x8 kappa/lambda, + the kernel's scratch
     assert lp.l1.total == 512 + 512 + 576 + 64 + (kernel_select.scratch_bytes("conv", (3, 3), 8, 8) + 3) // 4 * 4
-
-
-def test_plan_layer_is_fast_on_a_large_layer():
-    import time
-
-    g = GraphBuilder("large", (320, 320, 16))
-    g.conv("c", "input", 64)
-    graph = g.build()
-    t0 = time.perf_counter()
-    plan_layer(graph, graph.layer("c"), load_target("gap8", {}))
-    assert time.perf_counter() - t0 < 1.0

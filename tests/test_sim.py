@@ -1,7 +1,6 @@
 """The numpy integer simulator against references written differently: closed forms, plain
 Python loops over tiny graphs, and torch float64 convolutions on integers (exact here: every
 value stays far below 2^53). Also the int32 overflow check and the test-graph builder."""
-import time
 
 import numpy as np
 import pytest
@@ -307,13 +306,11 @@ def test_single_frame_and_bad_shapes():
         sim.simulate(graph, np.full((1, 37, 53, 3), 256))
 
 
-def test_fcnn_like_graph_64_frames_is_fast():
+def test_fcnn_like_graph_64_frames_shapes():
+    """A 64-frame batch runs through every layer (its speed is bench/bench_sim.py's figure)."""
     graph = fcnn_like_graph(seed=0)
     assert [l.name for l in graph.layers] == ["conv1", "conv2", "conv3", "conv4", "conv5", "head", "decode"]
     images = np.random.default_rng(0).integers(0, 256, (64, 160, 160, 1)).astype(np.uint8)
-    start = time.perf_counter()
     out = sim.simulate(graph, images)
-    seconds = time.perf_counter() - start
     assert out["conv1"].shape == (64, 160, 160, 8) and out["head"].shape == (64, 20, 20, 3)
     assert out["decode"].shape == (64, 4)
-    assert seconds < 15, f"simulate took {seconds:.1f} s for 64 frames"
