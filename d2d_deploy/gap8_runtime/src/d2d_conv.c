@@ -6,7 +6,9 @@
  * multiply-accumulates). A window clipped by the padding is still a set of contiguous row
  * segments, only shorter and fewer: every output pixel is classified by its clipped window,
  * and pixels of the same class (the interior, the top row, the left column, ...) are blocked
- * together, three at a time, through the same inner loop.
+ * together, three at a time, through the same inner loop. The work is shared out as
+ * (3-pixel block, 4-channel group) items. With D2D_USE_XPULP a block's unclipped window is one
+ * asm block of nested hardware loops (D2D_HWLOOP_CONV4X3 in d2d_xpulp.h).
  */
 #include <string.h>
 
@@ -106,8 +108,9 @@ typedef struct {
 
 /* Output channels [c, c_stop) (c and c_stop multiples of 4) of the 3 pixels at x0..x2 (window
  * starts, 4-byte aligned, windows unclipped) into o0..o2, 4 channels at a time through
- * D2D_HWLOOP_CONV4X3, requantized 3 outputs at a time (D2D_MUL_ADD_SRA3). A
- * function of its own (not inlined) so its loop keeps its values in registers. */
+ * D2D_HWLOOP_CONV4X3, requantized 3 outputs at a time (D2D_MUL_ADD_SRA3). Instantiated in
+ * groups_* (one listed block) and blocks_* (a whole interior run), functions of their own, so
+ * the loop keeps its values in registers instead of sharing them with conv_run_4x3's. */
 D2D_INLINE void conv_groups_xpulp(const uint8_t *x0, const uint8_t *x1, const uint8_t *x2, uint8_t *o0,
                                   uint8_t *o1, uint8_t *o2, const int8_t *w, int32_t c, int32_t c_stop,
                                   const d2d_block_consts_t *bc, int sgn, int lo0)
@@ -186,8 +189,8 @@ D2D_NOINLINE void groups_s8(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0,
 #define D2D_CONV_REQUANT(acc, k, l) d2d_requant((acc), (k), (l), shift, lo, hi)
 #endif
 
-/* Output channels (see d2d_pixel_run_t) of the run's pixels. A partial last block repeats its last pixel (same
- * result to the same bytes); a last channel group of out_c % 4 repeats its last weight row
+/* Output channels (see d2d_pixel_run_t) of the run's pixels. A partial last block repeats
+ * its last pixel (same result to the same bytes); a last channel group of out_c % 4 repeats its last weight row
  * and stores through a buffer. The inner loop runs in chunks of ch bytes (8, 4 or 1,
  * dividing seg). w: the weights at the class's first segment. lo0: rq->lo is 0 (ReLU), which
  * saves one instruction per output clamp. */
@@ -203,8 +206,9 @@ D2D_INLINE void conv_run_4x3(const d2d_window_t *win, const d2d_pixel_run_t *run
     uint8_t *o = run->o, *or_ = run->x_list ? run->o : run->o - run->col * o_step;
     int32_t col = run->col, untaken = run->n;
 #ifdef D2D_USE_XPULP
-    /* unclipped window rows, word-aligned weight rows and jumps: blocks of full channel groups
-     * go through groups_* (the pixels' alignment is checked per block) */
+    /* unclipped window rows, word-aligned weight rows and jumps: a whole aligned interior run
+     * goes through blocks_*, else each block's full channel groups through groups_* (the
+     * pixels' alignment checked per block) and the rest (out_c % 4) below */
     const int fast = ch >= 4 && wj == 0 && ((K | xj | (int32_t)(uintptr_t)w) & 3) == 0;
     void (*const groups)(D2D_GROUPS_ARGS) = sgn ? (lo0 ? groups_s8_lo0 : groups_s8) : (lo0 ? groups_u8_lo0 : groups_u8);
     d2d_block_consts_t bc;
