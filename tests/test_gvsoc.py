@@ -115,10 +115,18 @@ def test_gvsoc_fcnn_8k_1core_single(workdir, fcnn):
     assert all(e["cores_used"] == 1 for e in options["backend_data"]["gvsoc"]["layers"])
 
 
+def kind_overrides(i: int, kind: str) -> dict:
+    """Target overrides of kind i: 8 KiB of L1, 8 or 1 cores, double buffering on or off; the
+    dwconv kind at 6 KiB, double-buffered, where the planner splits dw1's channels."""
+    if kind == "dwconv":
+        return {"l1": 6 * 1024, "cores": 8, "double_buffer": True}
+    return {"l1": L1_8K, "cores": (8, 1)[i % 2], "double_buffer": i % 3 != 1}
+
+
 @pytest.mark.parametrize("i,kind", list(enumerate(KINDS)), ids=list(KINDS))
 def test_gvsoc_testing_kinds(workdir, i, kind):
     graph = testing.random_graph(kind, seed=100 + i)
-    overrides = {"l1": L1_8K, "cores": (8, 1)[i % 2], "double_buffer": i % 3 != 1}
+    overrides = kind_overrides(i, kind)
     project = make_project(workdir / f"kind_{kind}", graph, overrides)
     report, _ = run(project, graph, frames(graph, 2, seed=i))
     assert_exact(report)
@@ -130,8 +138,7 @@ def test_gvsoc_kinds_cover_channel_split_and_tiling():
     split = tiled = False
     for i, kind in enumerate(KINDS):
         graph = testing.random_graph(kind, seed=100 + i)
-        plan = plan_network(graph, load_target("gap8", {"l1": L1_8K, "cores": (8, 1)[i % 2],
-                                                        "double_buffer": i % 3 != 1}))
+        plan = plan_network(graph, load_target("gap8", kind_overrides(i, kind)))
         for lp, layer in zip(plan.layers, graph.layers):
             tiled |= len(lp.tiles) > 1
             if layer.op in ("conv", "dwconv"):

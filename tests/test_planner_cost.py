@@ -18,21 +18,21 @@ def geom_of(graph, name):
 
 def test_pinned_fcnn_conv2_full_layer_tile():
     # conv2: 160x160x8 -> 80x80x8, 3x3 s2. Window row = 3 x 8 = 24 bytes = 6 SIMD steps of 19
-    # cycles; 3 rows x (2 + 114) + 12 requants x 4 + 40 = 436 cycles per 4-channel x 3-pixel block.
+    # cycles; 3 rows x (2 + 114) + 12 requants x 4 + 56 = 452 cycles per 4-channel x 3-pixel block.
     # 6,400 pixels -> 2,134 blocks x 2 channel groups = 4,268 items / 8 cores = 534 per core:
-    # 534 x 436 + 800 pixels x 60 = 280,824; x 1.10 TCDM contention + 300 tile overhead = 309,206.4.
+    # 534 x 452 + 800 pixels x 32 = 266,968; x 1.10 TCDM contention + 300 tile overhead = 293,964.8.
     g = geom_of(fcnn_graph(), "conv2")
-    assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(309_206.4)
+    assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(293_964.8)
     # on one core: no contention, all 4,268 items and 6,400 pixels
-    assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(4268 * 436 + 6400 * 60 + 300)
+    assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(4268 * 452 + 6400 * 32 + 300)
 
 
 def test_pinned_fcnn_conv5_full_layer_tile():
-    # conv5: 1x1, 32 -> 32 on 20x20. Window = 32 bytes = 8 SIMD steps: (2 + 152) + 48 + 40 = 242
-    # per block; 400 pixels -> 134 blocks x 8 groups = 1,072 items / 8 = 134 x 242 + 50 x 60
-    # = 35,428; x 1.10 + 300 = 39,270.8.
+    # conv5: 1x1, 32 -> 32 on 20x20. Window = 32 bytes = 8 SIMD steps: (2 + 152) + 48 + 56 = 258
+    # per block; 400 pixels -> 134 blocks x 8 groups = 1,072 items / 8 = 134 x 258 + 50 x 32
+    # = 36,172; x 1.10 + 300 = 40,089.2.
     g = geom_of(fcnn_graph(), "conv5")
-    assert cost.tile_compute_cycles(g, 20, 20, 32, 8) == pytest.approx(39_270.8)
+    assert cost.tile_compute_cycles(g, 20, 20, 32, 8) == pytest.approx(40_089.2)
 
 
 def test_pinned_single_channel_layer1_tile():
