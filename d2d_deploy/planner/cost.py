@@ -38,7 +38,7 @@ below is fitted to a measurement, each is a named count of the instructions the 
   cycles; the first load and last store are exposed); single-buffered: c + d.
 - The peak is cores x 4 int8 MAC per cycle (one sdotp per core per cycle) = 32 MAC/cycle.
 With these figures a 3x3 conv 16 -> 32 channels (34x34, unpadded) runs at ~15 MAC/cycle on 8
-cores, FCNN layer 1 (one input channel) at ~6 MAC/cycle, the 3-channel head at ~3.5.
+cores, FCNN layer 1 (one input channel) at ~6 MAC/cycle, the 3-channel head at ~4.
 Not modelled: the per-class setup of clipped border windows, instruction-cache misses, the
 FC side (camera, frame hand-over, cluster start-up) and L3 traffic; DMA rates are in cluster
 cycles whatever the FC/cluster clock ratio. fps = cluster clock / estimated cycles per frame.
