@@ -119,10 +119,11 @@ def test_a_removed_store_wait_fails_at_that_layer(workdir, fcnn_onnx, fcnn_proje
 
 
 def test_a_prefetch_into_the_slot_being_read_fails_at_that_layer(workdir, fcnn, fcnn_onnx, fcnn_project):
-    """Tile 1 of conv3 is made to load into tile 0's input slot: its prefetch goes into the
-    bytes tile 0's own load is still filling and tile 0 then computes from. Copying at the wait
-    alone would hide it (tile 0's copy lands over the poison, tile 1's after tile 0's compute);
-    two transfers in flight over the same L1 bytes are refused at issue."""
+    """Tile 1 of conv3 is made to load into tile 0's input slot: the tile loop starts its
+    prefetch right before tile 0's compute (d2d_exec.c), into the bytes tile 0 then computes
+    from. Copying at the wait alone would hide it (tile 1's copy lands after tile 0's
+    compute); the host DMA poisons the destination from issue to wait, so tile 0 reads
+    poison."""
     src = layer_sources(fcnn, plan_network(fcnn, load_target("gap8", {})))[2]
     assert src.layer.name == "conv3" and src.plan.l1.buffers == 2
     assert src.tiles[0].in_slot == 0 and src.tiles[1].in_slot == 1 and src.tiles[1].load_in == 1
@@ -137,7 +138,7 @@ def test_a_prefetch_into_the_slot_being_read_fails_at_that_layer(workdir, fcnn, 
     (project / "layer_02_conv3.c").write_text("".join(lines))
     proc = _verify_host(fcnn_onnx, project)
     _assert_fails_at(proc, "conv3", ["conv1", "conv2"])
-    assert "its L1 bytes overlap those of a transfer still outstanding (into L1)" in proc.stderr
+    assert proc.returncode == 1  # a mismatch of the output, not a refusal of the runtime
 
 
 @pytest.mark.parametrize("seed", ["1", "20241215"])

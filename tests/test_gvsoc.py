@@ -4,7 +4,8 @@ asynchronous cluster DMA, Xpulp through .insn) equals the numpy simulator on eve
 Covering subset: the FCNN-like graph at the default target (36.7 KB L1, 8 cores, double
 buffered) and at 8 KiB / 1 core / single buffered; twelve tests/random_graphs.py kinds at 8 KiB
 (forced tiling) with 8 and 1 cores and double buffering alternating, one of them with
-channel-split tiles; the portable kernels (XPULP=0) once. Faults injected into a generated
+channel-split tiles; 2D transfers with an L2 stride over mchan's 15-bit field; the portable
+kernels (XPULP=0) once. Faults injected into a generated
 project (one weight byte; a DMA wait removed; every prefetch into slot 0, the one being
 read) must be caught. Needs GVSoC (`make gvsoc`); under CI=true a missing GVSoC fails.
 """
@@ -20,6 +21,7 @@ import numpy as np
 import pytest
 
 import random_graphs as testing
+from d2d_deploy.codegen.layer_sources import layer_sources
 from d2d_deploy.verify import gvsoc as verify_gvsoc
 from d2d_deploy.errors import BuildError
 from d2d_deploy.planner.measured import compare_measured, render_measured
@@ -113,6 +115,20 @@ def test_gvsoc_fcnn_8k_1core_single(workdir, fcnn):
     report, options = run(project, fcnn, frames(fcnn, 1, seed=3))
     assert_exact(report)
     assert all(e["cores_used"] == 1 for e in options["backend_data"]["gvsoc"]["layers"])
+
+
+def test_gvsoc_2d_dma_with_an_l2_stride_over_15_bits(workdir):
+    """A 3x3 conv on rows of 1040 x 32 = 33,280 B, tiled in W at 8 KiB: every input copy is a
+    2D transfer whose L2 stride exceeds mchan's 15-bit stride field; the gvsoc backend pushes
+    its rows as 1D commands on one counter, and the output must stay exact."""
+    b = testing.GraphBuilder("wide_rows", (3, 1040, 32), 7)
+    graph = b.build([b.conv("conv", b.input, 8)], {"input_scale": 1.0 / 255.0, "source": "tests/test_gvsoc.py"})
+    overrides = {"l1": L1_8K, "cores": 8, "double_buffer": True}
+    (src,) = layer_sources(graph, plan_network(graph, load_target("gap8", overrides)))
+    assert len(src.tiles) > 1 and all(t.xin.count > 1 and 32767 < t.xin.stride <= 65535 for t in src.tiles)
+    project = make_project(workdir / "wide_rows", graph, overrides)
+    report, _ = run(project, graph, frames(graph, 2, seed=11))
+    assert_exact(report)
 
 
 @pytest.mark.parametrize("i,kind", list(enumerate(KINDS)), ids=list(KINDS))

@@ -3,7 +3,8 @@
  *   1 ok       barrier: 200 rounds on 1..8 cores, each core waits a core- and round-dependent
  *              time, writes its slot, d2d_barrier, then checks every slot of the round (without
  *              the barrier a core running ahead sees an old value);
- *              2D DMA both ways against a CPU copy; 40 outstanding 1D jobs (more than mchan's
+ *              2D DMA both ways against a CPU copy, with an L2 stride of 40 and of 40,000 B
+ *              (over mchan's 15-bit stride field: pushed row by row); 40 outstanding 1D jobs (more than mchan's
  *              16 counters: the oldest complete early) each waited for once; counters move.
  *              Prints "gvsoc runtime ok", exit 0; else names the failed check, exit 1.
  *   2 reissue  issues a job twice without its wait (the runtime stops with status 3)
@@ -28,10 +29,13 @@
 #define CHUNK 24
 #define STRIDE 40
 #define JOBS 40
+#define WIDE_ROWS 3
+#define WIDE_STRIDE 40000u
 
 static volatile uint32_t *slots; /* in L1: one word per core */
 static volatile uint32_t bad;     /* in L2: set by a core that saw a wrong slot */
 static uint8_t l2_src[ROWS * STRIDE], l2_dst[ROWS * STRIDE], l2_many[JOBS * 16];
+static uint8_t l2_wide_src[(WIDE_ROWS - 1) * WIDE_STRIDE + CHUNK], l2_wide_dst[sizeof l2_wide_src];
 
 static void barrier_rounds(void *arg)
 {
@@ -80,6 +84,22 @@ static int test_ok(void)
         CHECK(memcmp(l2_dst + r * STRIDE, l2_src + r * STRIDE, CHUNK) == 0);
         if (r + 1 < ROWS)
             CHECK(l2_dst[r * STRIDE + CHUNK] == 0xee); /* the gap between rows is untouched */
+    }
+    /* 2D with an L2 stride mchan's 2D command cannot hold; the gap between rows untouched */
+    for (uint32_t r = 0; r < WIDE_ROWS; r++)
+        for (uint32_t k = 0; k < CHUNK; k++)
+            l2_wide_src[r * WIDE_STRIDE + k] = (uint8_t)(r * 31u + k * 5u + 1u);
+    d2d_dma_l2_to_l1_2d_async(&job, tile, l2_wide_src, WIDE_ROWS, CHUNK, WIDE_STRIDE);
+    d2d_dma_wait(&job);
+    for (uint32_t r = 0; r < WIDE_ROWS; r++)
+        CHECK(memcmp(tile + r * CHUNK, l2_wide_src + r * WIDE_STRIDE, CHUNK) == 0);
+    memset(l2_wide_dst, 0xee, sizeof l2_wide_dst);
+    d2d_dma_l1_to_l2_2d_async(&job, l2_wide_dst, tile, WIDE_ROWS, CHUNK, WIDE_STRIDE);
+    d2d_dma_wait(&job);
+    for (uint32_t r = 0; r < WIDE_ROWS; r++) {
+        CHECK(memcmp(l2_wide_dst + r * WIDE_STRIDE, l2_wide_src + r * WIDE_STRIDE, CHUNK) == 0);
+        if (r + 1 < WIDE_ROWS)
+            CHECK(l2_wide_dst[r * WIDE_STRIDE + CHUNK] == 0xee);
     }
     /* more jobs in flight than counters */
     for (uint32_t k = 0; k < JOBS; k++) {

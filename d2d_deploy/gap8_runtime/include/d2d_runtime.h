@@ -36,8 +36,9 @@
  * 2D transfer's L2 stride are <= 65535 (host/rv32 check this and abort with a message, so a
  * plan that breaks it fails before the board). On GAP8 a 1D transfer of 32 KiB or more, or a
  * 2D one with an L2 stride of 32 KiB or more (mchan v6's 2D fields are 15 bits), is still
- * correct but PulpOS v1 splits it in software, one chunk per DMA interrupt
- * (pulp-os include/pmsis/implem/dma.h): slower, not wrong.
+ * correct but split in software: PulpOS v1 one chunk per DMA interrupt (pulp-os
+ * include/pmsis/implem/dma.h), the gvsoc backend one 1D command per row on the job's one
+ * counter: slower, not wrong.
  * Outstanding transfers: each holds one of the DMA's hardware counters from issue until its
  * wait returns; when none is free, the issuing core stalls until one is freed -- by a wait of
  * that same core, i.e. never. At most D2D_DMA_MAX_OUTSTANDING jobs may be outstanding at any

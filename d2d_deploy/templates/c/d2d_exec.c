@@ -9,6 +9,12 @@
  * keep their DMA commands. Loads for tile i form job set i % 2 (so tile i+1's prefetch never
  * waits on tile i's), stores store set i % 2; a set is a run of ring sequence numbers and is
  * waited for all together.
+ * Why the transfers start after the bookkeeping, right before the fork: on GAP8 the cluster
+ * reaches L2 through one path (GVSoC gap8_revc: cluster_ico, 4 B/cycle) shared by the DMA,
+ * the instruction cache refills and the cores' loads, and the DMA keeps up to 8 bursts of
+ * 256 B queued on it, so any L2 access of a core while a transfer runs waits up to ~500
+ * cycles. Reading the tables (L2) and running the loop's cold code before the transfers
+ * start keeps that wait off the master's path.
  */
 #include "d2d_exec.h"
 
@@ -87,10 +93,9 @@ static void xfer_out(d2d_dma_ring_t *ring, d2d_jobs_t *set, uint8_t *l2, const u
     }
 }
 
-static void issue_loads(d2d_dma_ring_t *ring, const d2d_layer_t *L, const d2d_tile_t *t, uint8_t *l1,
-                        uint8_t *const *tensors, d2d_jobs_t *set)
+static void issue_loads(d2d_dma_ring_t *ring, const d2d_layer_t *L, const d2d_tile_t *t, const d2d_tile_shape_t *s,
+                        uint8_t *l1, uint8_t *const *tensors, d2d_jobs_t *set)
 {
-    const d2d_tile_shape_t *s = &L->shapes[D2D_TILE_SHAPE(t)];
     uint32_t in_slot = D2D_TILE_IN_SLOT(t), w_slot = D2D_TILE_W_SLOT(t);
     set_begin(ring, set);
     if (D2D_TILE_LOAD_IN(t)) {
@@ -113,25 +118,35 @@ static void issue_loads(d2d_dma_ring_t *ring, const d2d_layer_t *L, const d2d_ti
     }
 }
 
-static void compute(const d2d_layer_t *L, const d2d_tile_t *t, uint32_t out_slot, uint8_t *l1)
+static void call_setup(d2d_call_t *call, const d2d_layer_t *L, const d2d_tile_t *t, const d2d_tile_shape_t *s,
+                       uint32_t out_slot, uint8_t *l1)
 {
-    d2d_call_t call;
-    const d2d_tile_shape_t *s = &L->shapes[D2D_TILE_SHAPE(t)];
     uint32_t in_slot = D2D_TILE_IN_SLOT(t), w_slot = D2D_TILE_W_SLOT(t);
     const uint8_t *kl = l1 + L->l1.kl[w_slot];
-    call.layer = L;
-    call.g = &s->g;
-    call.rq.kappa = (const int32_t *)(const void *)kl;
-    call.rq.lambda = (const int32_t *)(const void *)(kl + 4u * s->g.out_c);
-    call.rq.shift = L->shift;
-    call.rq.lo = L->lo;
-    call.rq.hi = L->hi;
-    call.x0 = l1 + L->l1.x0[in_slot];
-    call.x1 = l1 + L->l1.x1[in_slot];
-    call.w = (const int8_t *)(const void *)(l1 + L->l1.w[w_slot]);
-    call.lut = l1 + L->l1.w[w_slot];
-    call.y = l1 + L->l1.y[out_slot];
-    d2d_team_fork(L->n_cores, L->kernel, &call);
+    call->layer = L;
+    call->g = &s->g;
+    call->rq.kappa = (const int32_t *)(const void *)kl;
+    call->rq.lambda = (const int32_t *)(const void *)(kl + 4u * s->g.out_c);
+    call->rq.shift = L->shift;
+    call->rq.lo = L->lo;
+    call->rq.hi = L->hi;
+    call->x0 = l1 + L->l1.x0[in_slot];
+    call->x1 = l1 + L->l1.x1[in_slot];
+    call->w = (const int8_t *)(const void *)(l1 + L->l1.w[w_slot]);
+    call->lut = l1 + L->l1.w[w_slot];
+    call->y = l1 + L->l1.y[out_slot];
+}
+
+/* A tile as the loop uses it: its entry and its shape copied out of the layer's tables. */
+typedef struct d2d_staged {
+    d2d_tile_t t;
+    d2d_tile_shape_t s;
+} d2d_staged_t;
+
+static void stage(d2d_staged_t *st, const d2d_layer_t *L, uint32_t i)
+{
+    st->t = L->tiles[i];
+    st->s = L->shapes[D2D_TILE_SHAPE(&st->t)];
 }
 
 int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf_t *perf)
@@ -139,8 +154,16 @@ int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf
     uint32_t i, t0, slot, leftover = 0;
     d2d_dma_ring_t ring;
     d2d_jobs_t load_jobs[2], store_jobs[2];
-    uint8_t *out = tensors[L->out_tensor];
-    uint8_t *l1 = (uint8_t *)d2d_l1_alloc(L->l1.total);
+    d2d_call_t call;
+    d2d_staged_t staged[2]; /* tile i in staged[i & 1] */
+    /* The descriptor, and each tile's entry and shape, are read from the tables (L2 on GAP8)
+     * once, into locals (the master's stack, L1 on GAP8), and before the tile's transfers
+     * start: on GAP8 a cluster core's L2 access queues behind the DMA's bursts on the same
+     * path, and every core of the fork reads the geometry. */
+    const d2d_layer_t layer = *L;
+    uint8_t *out = tensors[layer.out_tensor];
+    uint8_t *l1 = (uint8_t *)d2d_l1_alloc(layer.l1.total);
+    L = &layer;
     if (l1 == NULL)
         return -1;
     ring.next = 0;
@@ -150,21 +173,42 @@ int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf
         set_begin(&ring, &load_jobs[i]);
         set_begin(&ring, &store_jobs[i]);
     }
-    issue_loads(&ring, L, &L->tiles[0], l1, tensors, &load_jobs[0]);
+    stage(&staged[0], L, 0);
+    issue_loads(&ring, L, &staged[0].t, &staged[0].s, l1, tensors, &load_jobs[0]);
     for (i = 0; i < L->n_tiles; i++) {
-        const d2d_tile_t *t = &L->tiles[i];
+        const d2d_staged_t *cur = &staged[i & 1u];
+        d2d_staged_t *next = &staged[(i & 1u) ^ 1u]; /* tile i+1, and until it is staged, tile i-1 */
         uint32_t set = L->buffers == 2 ? (i & 1u) : 0u;
-        if (L->buffers == 2 && i + 1 < L->n_tiles)
-            issue_loads(&ring, L, &L->tiles[i + 1], l1, tensors, &load_jobs[set ^ 1u]);
         wait_all(&ring, &load_jobs[set]);
         wait_all(&ring, &store_jobs[set]); /* the store that last used this output slot */
+        call_setup(&call, L, &cur->t, &cur->s, set, l1);
+        if (L->buffers == 2) {
+            /* double-buffered: the prefetch of tile i+1 and the store of tile i-1 start after
+             * the bookkeeping, just before tile i's compute, and run while it computes */
+            d2d_xfer_t prev_xout = next->s.xout;
+            uint32_t prev_off = next->t.xout_off;
+            if (i + 1 < L->n_tiles) {
+                stage(next, L, i + 1);
+                issue_loads(&ring, L, &next->t, &next->s, l1, tensors, &load_jobs[set ^ 1u]);
+            }
+            if (i > 0)
+                xfer_out(&ring, &store_jobs[set ^ 1u], out + prev_off, l1 + L->l1.y[set ^ 1u], &prev_xout);
+        }
         t0 = d2d_perf_read();
-        compute(L, t, i % L->buffers, l1);
+        d2d_team_fork(L->n_cores, L->kernel, &call);
         perf->kernel += d2d_perf_read() - t0;
-        xfer_out(&ring, &store_jobs[set], out + t->xout_off, l1 + L->l1.y[i % L->buffers],
-                 &L->shapes[D2D_TILE_SHAPE(t)].xout);
-        if (L->buffers == 1 && i + 1 < L->n_tiles)
-            issue_loads(&ring, L, &L->tiles[i + 1], l1, tensors, &load_jobs[0]);
+        if (L->buffers == 1) {
+            xfer_out(&ring, &store_jobs[0], out + cur->t.xout_off, l1 + L->l1.y[0], &cur->s.xout);
+            if (i + 1 < L->n_tiles) {
+                stage(next, L, i + 1);
+                issue_loads(&ring, L, &next->t, &next->s, l1, tensors, &load_jobs[0]);
+            }
+        }
+    }
+    if (L->buffers == 2) { /* the last tile's store */
+        const d2d_staged_t *last = &staged[(L->n_tiles - 1u) & 1u];
+        uint32_t set = (L->n_tiles - 1u) & 1u;
+        xfer_out(&ring, &store_jobs[set], out + last->t.xout_off, l1 + L->l1.y[set], &last->s.xout);
     }
     wait_all(&ring, &store_jobs[0]);
     wait_all(&ring, &store_jobs[1]);

@@ -3,9 +3,10 @@
  * A layer is data: a table of tile shapes (kernel geometry + DMA descriptors), a table of
  * tiles (L2 offsets, flags), its L1 layout, its constants and the kernel wrapper to fork. All of it is computed by d2d_deploy/codegen in
  * Python; this loop only follows it:
- *   load tile 0; for each tile i: prefetch tile i+1 (double-buffered), wait for tile i's
- *   loads, wait for the store that last used tile i's output slot, compute tile i on
- *   n_cores, start storing tile i.
+ *   load tile 0; for each tile i: wait for tile i's loads, wait for the store that last
+ *   used tile i's output slot; double-buffered: start the prefetch of tile i+1 and the store
+ *   of tile i-1, compute tile i on n_cores (the transfers run meanwhile); single-buffered:
+ *   compute tile i, start storing tile i, start loading tile i+1.
  * A tile loads its input / weights only when its flags say so: slots already holding the
  * right data are reused (the planner's DMA reuse rule).
  */

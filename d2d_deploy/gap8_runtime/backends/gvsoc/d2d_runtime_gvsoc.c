@@ -19,9 +19,10 @@
  *    one of 16 transfer counters; the command word (bytes | EXT2LOC << 16 | INC << 17 |
  *    2D << 18), the L1 address, the L2 address and, for 2D, (L2 stride << 16 | bytes per
  *    row) follow; STATUS bit t is set while counter t has bytes pending; writing 1 << t to
- *    STATUS frees it. The 2D stride field is 15 bits wide (gap_archi mchan_v6.h), so L2
- *    strides above 32767 are refused here. Transfers run while the cores compute: the wait
- *    is what orders them. When all 16 counters are in use, the oldest outstanding job is
+ *    STATUS frees it. The 2D stride and row fields are 15 bits wide (gap_archi mchan_v6.h):
+ *    a 2D transfer with an L2 stride above 32767 is pushed as one 1D command per row, all on
+ *    its one counter (dma_push_rows). Transfers run while the cores compute: the wait is
+ *    what orders them. When all 16 counters are in use, the oldest outstanding job is
  *    completed early (counted in d2d_gvsoc_dma_forced_waits) so the allocation cannot
  *    deadlock; its later d2d_dma_wait returns at once.
  *  - Counters: RI5CY PCCR 0 cycles, 1 instructions, 2 load stalls, all enabled and running
@@ -315,36 +316,75 @@ static void counter_wait_free(uint32_t tid)
     CTRL->dma_busy--;
 }
 
-static void dma_issue(d2d_dma_job_t *job, uint32_t l1, uint32_t l2, uint32_t bytes, uint32_t ext2loc,
-                      uint32_t rows, uint32_t chunk, uint32_t stride, const char *what)
+/* The refusals of dma_issue, out of its path (the code of the tile loop shares the cluster's
+ * 4 KiB icache with the kernels, so the issue path is kept short). */
+static const char *const dma_call_name[4] = {"d2d_dma_l1_to_l2_async", "d2d_dma_l2_to_l1_async",
+                                             "d2d_dma_l1_to_l2_2d_async", "d2d_dma_l2_to_l1_2d_async"};
+
+static void __attribute__((noinline, cold)) dma_refuse(const d2d_dma_job_t *job, uint32_t call, uint32_t rows,
+                                                       uint32_t chunk, uint32_t stride)
 {
-    if (job->state >= JOB_ISSUED && job->state < JOB_ISSUED + DMA_COUNTERS)
-        fail("%s: job %p issued again before its d2d_dma_wait", what, (void *)job);
-    if (bytes == 0 || bytes > D2D_DMA_MAX_BYTES)
-        fail("%s: %u bytes is outside 1..%u", what, bytes, (uint32_t)D2D_DMA_MAX_BYTES);
-    if (rows > 1 && (stride > DMA_2D_STRIDE_MAX || chunk > stride || chunk == 0))
-        fail("%s: L2 stride %u with rows of %u bytes (mchan needs rows <= stride <= %u)", what, stride, chunk,
-             DMA_2D_STRIDE_MAX);
-    if (CTRL->dma_busy == DMA_COUNTERS) { /* complete the oldest job so the allocation cannot block forever */
-        uint32_t oldest = 0;
-        for (uint32_t t = 1; t < DMA_COUNTERS; t++)
-            if (CTRL->dma_seq[t] - CTRL->dma_seq[oldest] > 0x80000000u)
-                oldest = t;
-        d2d_dma_job_t *victim = CTRL->dma_owner[oldest];
-        uint32_t t0 = PCCR(0);
-        counter_wait_free(oldest);
-        CTRL->dma_wait_cycles += PCCR(0) - t0;
-        victim->state = JOB_DONE_EARLY;
-        CTRL->dma_forced++;
+    const char *what = dma_call_name[call];
+    if (job->state - JOB_ISSUED < DMA_COUNTERS)
+        fail("%s: job %p issued again before its d2d_dma_wait", what, (const void *)job);
+    if (rows * chunk == 0 || rows * chunk > D2D_DMA_MAX_BYTES)
+        fail("%s: %u bytes is outside 1..%u", what, rows * chunk, (uint32_t)D2D_DMA_MAX_BYTES);
+    fail("%s: L2 stride %u with rows of %u bytes (needs rows <= stride <= %u)", what, stride, chunk,
+         (uint32_t)D2D_DMA_MAX_BYTES);
+}
+
+/* All 16 counters are in use: complete the oldest job so the allocation cannot block forever. */
+static void __attribute__((noinline)) dma_free_oldest(void)
+{
+    uint32_t oldest = 0;
+    for (uint32_t t = 1; t < DMA_COUNTERS; t++)
+        if (CTRL->dma_seq[t] - CTRL->dma_seq[oldest] > 0x80000000u)
+            oldest = t;
+    d2d_dma_job_t *victim = CTRL->dma_owner[oldest];
+    uint32_t t0 = PCCR(0);
+    counter_wait_free(oldest);
+    CTRL->dma_wait_cycles += PCCR(0) - t0;
+    victim->state = JOB_DONE_EARLY;
+    CTRL->dma_forced++;
+}
+
+/* A 2D transfer whose L2 stride does not fit mchan's 15-bit field: its rows as 1D commands,
+ * all on the counter just allocated (a command pushed without reading CMD again joins the
+ * counter read last: PulpOS's "merge", gvsoc mchan_v6_impl.cpp current_counter), so the
+ * job's one wait covers all of them. The core stalls on a full command queue (2 deep) until
+ * the DMA takes the next command: correct, and rare (rows of 32 KiB apart). */
+static void __attribute__((noinline)) dma_push_rows(uint32_t l1, uint32_t l2, uint32_t ext2loc, uint32_t rows,
+                                                    uint32_t chunk, uint32_t stride)
+{
+    uint32_t cmd = chunk | (ext2loc << 16) | (1u << 17);
+    for (uint32_t r = 0; r < rows; r++) {
+        REG32(DMA_CMD) = cmd;
+        REG32(DMA_CMD) = l1 + r * chunk;
+        REG32(DMA_CMD) = l2 + r * stride;
     }
+}
+
+/* call: bit 0 = EXT2LOC (L2 -> L1), bit 1 = 2D (rows of chunk bytes, stride apart in L2). */
+static void __attribute__((noinline)) dma_issue(d2d_dma_job_t *job, uint32_t l1, uint32_t l2, uint32_t call,
+                                                uint32_t rows, uint32_t chunk, uint32_t stride)
+{
+    uint32_t bytes = rows * chunk, ext2loc = call & 1u;
+    if (job->state - JOB_ISSUED < DMA_COUNTERS || bytes - 1u >= D2D_DMA_MAX_BYTES ||
+        ((call & 2u) && (chunk > stride || stride > D2D_DMA_MAX_BYTES)))
+        dma_refuse(job, call, rows, chunk, stride);
+    if (CTRL->dma_busy == DMA_COUNTERS)
+        dma_free_oldest();
     uint32_t tid = REG32(DMA_CMD);
-    uint32_t cmd = bytes | (ext2loc << 16) | (1u << 17) | ((rows > 1 ? 1u : 0u) << 18);
     __asm__ volatile("" ::: "memory");
-    REG32(DMA_CMD) = cmd;
-    REG32(DMA_CMD) = l1;
-    REG32(DMA_CMD) = l2;
-    if (rows > 1)
-        REG32(DMA_CMD) = (stride << 16) | chunk;
+    if ((call & 2u) && stride > DMA_2D_STRIDE_MAX) {
+        dma_push_rows(l1, l2, ext2loc, rows, chunk, stride);
+    } else {
+        REG32(DMA_CMD) = bytes | (ext2loc << 16) | (1u << 17) | ((call & 2u) << 17);
+        REG32(DMA_CMD) = l1;
+        REG32(DMA_CMD) = l2;
+        if (call & 2u)
+            REG32(DMA_CMD) = (stride << 16) | chunk;
+    }
     CTRL->dma_owner[tid] = job;
     CTRL->dma_busy++;
     CTRL->dma_seq[tid] = CTRL->dma_next_seq++;
@@ -353,28 +393,24 @@ static void dma_issue(d2d_dma_job_t *job, uint32_t l1, uint32_t l2, uint32_t byt
 
 void d2d_dma_l2_to_l1_async(d2d_dma_job_t *job, void *l1, const void *l2, uint32_t bytes)
 {
-    dma_issue(job, (uint32_t)(uintptr_t)l1, (uint32_t)(uintptr_t)l2, bytes, 1, 1, bytes, bytes,
-              "d2d_dma_l2_to_l1_async");
+    dma_issue(job, (uint32_t)(uintptr_t)l1, (uint32_t)(uintptr_t)l2, 1u, 1u, bytes, bytes);
 }
 
 void d2d_dma_l1_to_l2_async(d2d_dma_job_t *job, void *l2, const void *l1, uint32_t bytes)
 {
-    dma_issue(job, (uint32_t)(uintptr_t)l1, (uint32_t)(uintptr_t)l2, bytes, 0, 1, bytes, bytes,
-              "d2d_dma_l1_to_l2_async");
+    dma_issue(job, (uint32_t)(uintptr_t)l1, (uint32_t)(uintptr_t)l2, 0u, 1u, bytes, bytes);
 }
 
 void d2d_dma_l2_to_l1_2d_async(d2d_dma_job_t *job, void *l1, const void *l2, uint32_t count, uint32_t chunk,
                                uint32_t l2_stride)
 {
-    dma_issue(job, (uint32_t)(uintptr_t)l1, (uint32_t)(uintptr_t)l2, count * chunk, 1, count, chunk, l2_stride,
-              "d2d_dma_l2_to_l1_2d_async");
+    dma_issue(job, (uint32_t)(uintptr_t)l1, (uint32_t)(uintptr_t)l2, 3u, count, chunk, l2_stride);
 }
 
 void d2d_dma_l1_to_l2_2d_async(d2d_dma_job_t *job, void *l2, const void *l1, uint32_t count, uint32_t chunk,
                                uint32_t l2_stride)
 {
-    dma_issue(job, (uint32_t)(uintptr_t)l1, (uint32_t)(uintptr_t)l2, count * chunk, 0, count, chunk, l2_stride,
-              "d2d_dma_l1_to_l2_2d_async");
+    dma_issue(job, (uint32_t)(uintptr_t)l1, (uint32_t)(uintptr_t)l2, 2u, count, chunk, l2_stride);
 }
 
 void d2d_dma_wait(d2d_dma_job_t *job)
