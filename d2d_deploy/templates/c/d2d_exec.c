@@ -156,6 +156,8 @@ int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf
     d2d_jobs_t load_jobs[2], store_jobs[2];
     d2d_call_t call;
     d2d_staged_t staged[2]; /* tile i in staged[i & 1] */
+    d2d_xfer_t store_x = {0u, 0u, 0u, 0u, 0u}; /* double-buffered: tile i-1's output copy ... */
+    uint32_t store_off = 0;                      /* ... and its L2 offset, started in iteration i */
     /* The descriptor, and each tile's entry and shape, are read from the tables (L2 on GAP8)
      * once, into locals (the master's stack, L1 on GAP8), and before the tile's transfers
      * start: on GAP8 a cluster core's L2 access queues behind the DMA's bursts on the same
@@ -177,7 +179,7 @@ int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf
     issue_loads(&ring, L, &staged[0].t, &staged[0].s, l1, tensors, &load_jobs[0]);
     for (i = 0; i < L->n_tiles; i++) {
         const d2d_staged_t *cur = &staged[i & 1u];
-        d2d_staged_t *next = &staged[(i & 1u) ^ 1u]; /* tile i+1, and until it is staged, tile i-1 */
+        d2d_staged_t *next = &staged[(i & 1u) ^ 1u];
         uint32_t set = L->buffers == 2 ? (i & 1u) : 0u;
         wait_all(&ring, &load_jobs[set]);
         wait_all(&ring, &store_jobs[set]); /* the store that last used this output slot */
@@ -185,14 +187,14 @@ int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf
         if (L->buffers == 2) {
             /* double-buffered: the prefetch of tile i+1 and the store of tile i-1 start after
              * the bookkeeping, just before tile i's compute, and run while it computes */
-            d2d_xfer_t prev_xout = next->s.xout;
-            uint32_t prev_off = next->t.xout_off;
             if (i + 1 < L->n_tiles) {
                 stage(next, L, i + 1);
                 issue_loads(&ring, L, &next->t, &next->s, l1, tensors, &load_jobs[set ^ 1u]);
             }
             if (i > 0)
-                xfer_out(&ring, &store_jobs[set ^ 1u], out + prev_off, l1 + L->l1.y[set ^ 1u], &prev_xout);
+                xfer_out(&ring, &store_jobs[set ^ 1u], out + store_off, l1 + L->l1.y[set ^ 1u], &store_x);
+            store_x = cur->s.xout;
+            store_off = cur->t.xout_off;
         }
         t0 = d2d_perf_read();
         d2d_team_fork(L->n_cores, L->kernel, &call);
@@ -205,11 +207,9 @@ int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf
             }
         }
     }
-    if (L->buffers == 2) { /* the last tile's store */
-        const d2d_staged_t *last = &staged[(L->n_tiles - 1u) & 1u];
-        uint32_t set = (L->n_tiles - 1u) & 1u;
-        xfer_out(&ring, &store_jobs[set], out + last->t.xout_off, l1 + L->l1.y[set], &last->s.xout);
-    }
+    if (L->buffers == 2) /* the last tile's store */
+        xfer_out(&ring, &store_jobs[(L->n_tiles - 1u) & 1u], out + store_off, l1 + L->l1.y[(L->n_tiles - 1u) & 1u],
+                 &store_x);
     wait_all(&ring, &store_jobs[0]);
     wait_all(&ring, &store_jobs[1]);
     /* Every job has been waited for by now; one that was not (a loop bug) would hold a DMA
