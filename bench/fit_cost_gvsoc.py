@@ -2,15 +2,20 @@
 
 Runs a fitting set of graphs (FCNN-shaped at other sizes/widths, and tests/random_graphs.py
 kinds) on GVSoC through `verify --backend gvsoc`'s code path, and fits, over their conv
-layers, measured cycles = a * estimated compute cycles (general conv kernel) + a1 * estimated
-compute cycles (single-input-channel kernel) + b * tiles + c, by least squares on the relative
-error (each row divided by its measurement, so small layers count as much as big ones). The
-estimate's DMA is left out: double buffering hides it, as measured (DMA wait of verify). Then it prints, for the conv layers of held-out graphs (the FCNN's
-own shapes among them), the raw estimate's error and the fitted model's error. It does NOT
-rewrite planner/cost.py: changing its constants changes tile choices (hence generated
-projects); the fitted terms are printed for that change.
+layers, measured cycles = a[path] * kernel-model compute cycles + b * tiles + c, one scale per
+kernel path (planner/cost.py conv_path: plane, simd, scalar), by least squares on
+the relative error (each row divided by its measurement, so small layers count as much as big
+ones). The DMA the planner's estimate leaves exposed (its first load and last store per layer,
+or DMA-bound tiles) is taken off the measurement first, so the fitted compute plus that DMA is
+the estimate the planner then makes. Then it prints, for the conv layers of held-out graphs (the FCNN's own shapes among
+them), the uncalibrated kernel model's error and the fitted model's error.
 
-    .venv/bin/python bench/fit_cost_gvsoc.py [--json fit.json]
+With --write it stores a, b, c as targets/gap8.json's "cost_fit" (planner/cost.py
+calibration applies them to every conv layer). That changes the planner's tile choices, so the
+graphs are planned with the calibration in force when measured: rerun after writing until the
+fit is stable (each run plans with the fit the previous one wrote).
+
+    .venv/bin/python bench/fit_cost_gvsoc.py [--json fit.json] [--write]
 """
 from __future__ import annotations
 
@@ -24,10 +29,13 @@ import numpy as np
 
 from d2d_deploy.verify import gvsoc as verify_gvsoc
 from network_args import testing  # the test graphs (tests/random_graphs.py)
+from d2d_deploy import targets
+from d2d_deploy.atomic import write_text_atomic
 from d2d_deploy.codegen.emit import generate
 from d2d_deploy.codegen.project import write_project
 from d2d_deploy.planner.plan import plan_network
-from d2d_deploy.planner.report import build_report
+from d2d_deploy.planner import cost
+from d2d_deploy.planner.tiler import layer_geometry
 from d2d_deploy.targets import load_target
 from d2d_deploy.verify import load_frames, verify_backend
 
@@ -36,6 +44,7 @@ FIT = [("fcnn 96px w0.5", lambda: testing.fcnn_like_graph(seed=1, input_size=96,
        ("conv3x3_s1", lambda: testing.random_graph("conv3x3_s1", seed=11)),
        ("conv3x3_s2", lambda: testing.random_graph("conv3x3_s2", seed=12)),
        ("pointwise", lambda: testing.random_graph("pointwise", seed=13))]
+PATHS = ("plane", "simd", "scalar")  # cost.conv_path: one scale each
 HELD_OUT = [("fcnn 160px w1 (the FCNN's shapes)", lambda: testing.fcnn_like_graph(seed=0)),
             ("conv5x5", lambda: testing.random_graph("conv5x5", seed=14)),
             ("int8_act", lambda: testing.random_graph("int8_act", seed=15))]
@@ -51,40 +60,64 @@ def measure(name: str, graph, tmp: Path) -> list[dict]:
     outputs = verify_gvsoc.run_gvsoc(graph, images, options)
     if not verify_backend(graph, images, outputs).ok:
         raise SystemExit(f"{name}: GVSoC output differs from the simulator")
-    est = {e["name"]: e for e in build_report(graph, plan)["layers"]}
     rows = []
-    c1 = {layer.name: graph.in_shape(layer)[2] == 1 for layer in graph.layers}
     for m in options["backend_data"]["gvsoc"]["layers"]:
         if m["op"] == "conv":
-            e = est[m["name"]]
-            rows.append({"graph": name, "layer": m["name"], "c1": c1[m["name"]], "est_cycles": e["est_cycles"],
-                         "est_compute_cycles": e["est_compute_cycles"], "tiles": e["n_tiles"],
-                         "measured_cycles": m["cycles"]})
+            lp = plan.layer(m["name"])
+            per_layer = cost.calibration(layer_geometry(graph, graph.layer(m["name"])), plan.target)["per_layer_cycles"]
+            rows.append({"graph": name, "layer": m["name"],
+                         "dma_exposed_cycles": lp.est["cycles"] - lp.est["compute_cycles"] - per_layer,
+                         "path": cost.conv_path(layer_geometry(graph, graph.layer(m["name"]))),
+                         "est_cycles": lp.est["cycles"], "model_compute_cycles": lp.est["model_compute_cycles"],
+                         "tiles": len(lp.tiles), "measured_cycles": m["cycles"]})
     return rows
+
+
+def write_fit(coef, n_fit: int) -> Path:
+    """Store the fit as targets/gap8.json's last field, "cost_fit" (the rest of the file kept as written)."""
+    path = Path(targets.__file__).with_name("gap8.json")
+    text = path.read_text()
+    if "cost_fit" in json.loads(text):  # it is the last field: cut it off
+        text = text[:text.index('"cost_fit"')].rstrip().rstrip(",") + "\n}"
+    fit = {"source": f"bench/fit_cost_gvsoc.py --write: least squares on {n_fit} conv layers measured on GVSoC "
+                     f"gap8_revc ({', '.join(n for n, _ in FIT)}); held-out error printed by the same script",
+           "conv_scale": {p: round(float(a), 3) for p, a in zip(PATHS, coef)},
+           "conv_per_tile_cycles": int(round(float(coef[3]))), "conv_per_layer_cycles": int(round(float(coef[4])))}
+    body = text.rstrip()[:-1].rstrip()  # without the closing brace
+    text = f'{body},\n  "cost_fit": {json.dumps(fit)}\n}}\n'
+    json.loads(text)  # still one valid target
+    write_text_atomic(path, text)
+    return path
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the fit and the per-layer rows as JSON")
+    ap.add_argument("--write", action="store_true", help="store the fit as targets/gap8.json's cost_fit")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="fit_cost_") as tmp:
         fit_rows = [r for name, make in FIT for r in measure(name, make(), Path(tmp))]
         held_rows = [r for name, make in HELD_OUT for r in measure(name, make(), Path(tmp))]
     def features(r):
-        return [0.0 if r["c1"] else r["est_compute_cycles"], r["est_compute_cycles"] if r["c1"] else 0.0, r["tiles"], 1.0]
+        return [r["model_compute_cycles"] * (r["path"] == p) for p in PATHS] + [r["tiles"], 1.0]
 
     x = np.array([features(r) for r in fit_rows])
-    y = np.array([r["measured_cycles"] for r in fit_rows])
-    coef, *_ = np.linalg.lstsq(x / y[:, None], np.ones_like(y), rcond=None)
+    y = np.array([r["measured_cycles"] - r["dma_exposed_cycles"] for r in fit_rows])
+    measured = np.array([r["measured_cycles"] for r in fit_rows])
+    coef, *_ = np.linalg.lstsq(x / measured[:, None], y / measured, rcond=None)
     print(f"fitted on {len(fit_rows)} conv layers of: {', '.join(n for n, _ in FIT)}")
-    print(f"GVSoC gap8_revc cycles = {coef[0]:.3f} x ESTIMATE compute cycles (general conv) + {coef[1]:.3f} x "
-          f"ESTIMATE compute cycles (C_in 1 conv) + {coef[2]:,.0f} x tiles + {coef[3]:,.0f}")
+    scales = " / ".join(f"{p} {a:.3f}" for p, a in zip(PATHS, coef))
+    print(f"GVSoC gap8_revc cycles = [{scales}] x kernel-model compute cycles (by conv path) + "
+          f"{coef[3]:,.0f} x tiles + {coef[4]:,.0f}")
+    print(f"planned with {'the cost_fit in force' if 'cost_fit' in load_target('gap8') else 'no cost_fit'}; "
+          "est = the planner's ESTIMATE of the layer")
     print(f"{'set':<9}{'graph':<36}{'layer':<10}{'measured':>11}{'estimate':>11}{'err':>8}{'fitted':>11}{'err':>8}")
-    result = {"coef": {"compute": coef[0], "compute_c1": coef[1], "per_tile": coef[2], "per_layer": coef[3]}, "rows": []}
+    result = {"coef": {**{f"scale_{p}": a for p, a in zip(PATHS, coef)}, "per_tile": coef[3], "per_layer": coef[4]},
+              "rows": []}
     for label, rows in (("fit", fit_rows), ("held-out", held_rows)):
         errs = []
         for r in rows:
-            fitted = float(np.dot(coef, features(r)))
+            fitted = float(np.dot(coef, features(r))) + r["dma_exposed_cycles"]
             e_raw = r["est_cycles"] / r["measured_cycles"] - 1
             e_fit = fitted / r["measured_cycles"] - 1
             errs.append(abs(e_fit))
@@ -95,6 +128,8 @@ def main() -> int:
               f"over {len(rows)} conv layers")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+    if args.write:
+        print(f"wrote cost_fit into {write_fit(coef, len(fit_rows))}")
     return 0
 
 

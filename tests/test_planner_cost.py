@@ -57,7 +57,8 @@ def test_dma_cycles_from_bytes_and_bandwidth():
 
 
 def test_shape_sensitivity():
-    target = load_target("gap8", {})
+    # the kernel model's own rates (the GVSoC calibration, tested below, scales them per path)
+    target = {k: v for k, v in load_target("gap8", {}).items() if k != "cost_fit"}
 
     def rate(in_shape, cout, pad=None):
         g = GraphBuilder("shape", in_shape)
@@ -77,6 +78,38 @@ def test_shape_sensitivity():
     assert cost.tile_compute_cycles(geom, 8, 3, 64, 8) / 24 < cost.tile_compute_cycles(geom, 5, 5, 64, 8) / 25
     # C_out % 4 leftovers cost a whole 4-channel group
     assert cost.tile_compute_cycles(geom, 8, 3, 3, 8) == cost.tile_compute_cycles(geom, 8, 3, 4, 8)
+
+
+def test_conv_calibration_scales_the_kernel_model_per_path():
+    # single-buffered, so both plans take one tile (nothing to overlap)
+    base = {k: v for k, v in load_target("gap8", {"double_buffer": False}).items() if k != "cost_fit"}
+    fitted = {**base, "cost_fit": {"conv_scale": {"plane": 3.0, "simd": 2.0, "scalar": 5.0},
+                                   "conv_per_tile_cycles": 100, "conv_per_layer_cycles": 50}}
+    g = GraphBuilder("calib", (20, 20, 8))
+    g.conv("c", "input", 8)
+    g.pool("p", "c", "maxpool", (2, 2), (2, 2))
+    graph = g.build()
+    conv, conv_fit = (plan_layer(graph, graph.layer("c"), t) for t in (base, fitted))
+    assert len(conv.tiles) == len(conv_fit.tiles) == 1
+    model = conv.est["compute_cycles"]  # uncalibrated: the kernel model itself
+    assert conv_fit.est["model_compute_cycles"] == model
+    assert conv_fit.est["compute_cycles"] == pytest.approx(2.0 * model + 100, abs=1)  # simd path: 8 -> 8
+    assert conv_fit.est["cycles"] == pytest.approx(50 + 2.0 * model + 100 + conv.est["dma_cycles"], abs=1)
+    assert conv.est["cycles"] == pytest.approx(cost.LAYER_OVH + model + conv.est["dma_cycles"], abs=1)
+    pool, pool_fit = (plan_layer(graph, graph.layer("p"), t) for t in (base, fitted))
+    assert pool.est == pool_fit.est  # only conv layers are calibrated
+
+
+def test_conv_path_names_the_kernel_loop():
+    def path(in_shape, cout, k=3):
+        g = GraphBuilder("path", in_shape)
+        g.conv("c", "input", cout, k=k)
+        return cost.conv_path(layer_geometry(g.build(), g.layers[0]))
+
+    assert path((16, 16, 1), 8) == "plane"
+    assert path((16, 16, 8), 8) == "simd"
+    assert path((16, 16, 3), 8) == "scalar" and path((16, 16, 8), 3) == "scalar"
+    assert set(load_target("gap8", {})["cost_fit"]["conv_scale"]) == {"plane", "simd", "scalar"}
 
 
 def test_network_estimate_and_paper_reference():

@@ -1,9 +1,12 @@
 """GAP8 cycle ESTIMATE for a tiled layer (cluster cycles). A model, not a measurement.
 
 It models the kernels of gap8_runtime as documented in gap8_runtime/include/d2d_kernels.h and
-src/d2d_conv.c, src/d2d_conv_plane.c (built with D2D_USE_XPULP for GAP8); none of the constants
-below is fitted to a measurement, each is a named count of the instructions the kernels execute
-(read off their GVSoC instruction traces):
+src/d2d_conv.c, src/d2d_conv_plane.c (built with D2D_USE_XPULP for GAP8). The constants below
+are not fitted: each is a named count of the instructions the kernels execute (read off their
+GVSoC instruction traces). What is fitted is one correction per conv kernel path on top of them
+(calibration(): target["cost_fit"], written by bench/fit_cost_gvsoc.py --write from GVSoC
+gap8_revc measurements of a fitting set of layers): stalls, cache misses and the tile loop's cost
+that instruction counts miss. The kernel model:
 - General and pointwise conv: direct convolution (no im2col copy: kernels.scratch_bytes is 0),
   interior pixels in blocks of CONV_BLOCK_PIXELS (3) output pixels x 4 output channels, the
   (block, channel group) work items dealt out to the cores in equal runs. Per 4 bytes of a
@@ -39,8 +42,11 @@ below is fitted to a measurement, each is a named count of the instructions the 
 - The peak is cores x 4 int8 MAC per cycle (one sdotp per core per cycle) = 32 MAC/cycle.
 With these figures a 3x3 conv 16 -> 32 channels (34x34, unpadded) runs at ~15 MAC/cycle on 8
 cores, FCNN layer 1 (one input channel) at ~6 MAC/cycle, the 3-channel head at ~4.
-Not modelled: the per-class setup of clipped border windows, instruction-cache misses, the
-FC side (camera, frame hand-over, cluster start-up) and L3 traffic; DMA rates are in cluster
+The calibration multiplies a conv layer's compute by its path's scale (plane / simd / scalar,
+conv_path()), adds a fitted cost per tile and replaces LAYER_OVH by a fitted cost per layer;
+pool, add, linear and decode stay uncalibrated (not in the fitting set).
+Not modelled: the per-class setup of clipped border windows, instruction-cache misses (except
+as the calibration absorbs them), the FC side (camera, frame hand-over, cluster start-up) and L3 traffic; DMA rates are in cluster
 cycles whatever the FC/cluster clock ratio. fps = cluster clock / estimated cycles per frame.
 Functions are elementwise over numpy arrays (the planner's search evaluates many tilings).
 """
@@ -81,7 +87,7 @@ def _ceil_div(a, b):
     return -(-a // b)
 
 
-def _uses_plane(geom: LayerGeometry) -> bool:
+def uses_plane(geom: LayerGeometry) -> bool:
     """The sliding-window kernels: 3x3 stride 1 with one input channel, or depthwise."""
     return (geom.kernel, geom.stride) == ((3, 3), (1, 1)) and (geom.op == "dwconv" or
                                                                (geom.op == "conv" and geom.in_shape[2] == 1))
@@ -108,9 +114,9 @@ def tile_compute_cycles(geom: LayerGeometry, th, tw, tc, cores: int):
     kh, kw = geom.kernel
     rows = _ceil_div(th, cores)
     pixels = _ceil_div(th * tw, cores)
-    if geom.op == "conv" and _uses_plane(geom):
+    if geom.op == "conv" and uses_plane(geom):
         work = rows * tc * (tw * C1_ELEM + C1_ROW_OVH)
-    elif geom.op == "dwconv" and _uses_plane(geom):
+    elif geom.op == "dwconv" and uses_plane(geom):
         work = rows * tc * (tw * PLANE_ELEM + PLANE_ROW_OVH)
     elif geom.op == "conv":
         work = _conv_tile(geom, th, tw, tc, cores)
@@ -148,12 +154,40 @@ def dma_cycles(traffic: dict, target: dict):
             + traffic["bursts"] * dma["burst_overhead_cycles"])
 
 
-def layer_cycles(compute, dma, n_tiles, double_buffered: bool):
+def conv_path(geom: LayerGeometry) -> str:
+    """Which kernel path a conv layer's interior takes: "plane" (single input channel, 3x3 s1),
+    "simd" (window rows and output channels in whole words: the Xpulp block loop) or "scalar"
+    (the byte loop: C_in or C_out not a multiple of 4)."""
+    if uses_plane(geom):
+        return "plane"
+    return "simd" if geom.in_shape[2] % 4 == 0 and geom.out_shape[2] % 4 == 0 else "scalar"
+
+
+def calibration(geom: LayerGeometry, target: dict) -> dict:
+    """The target's fit of this layer's kernel model to GVSoC (target["cost_fit"]), or the identity.
+
+    Only the conv kernels are fitted (bench/fit_cost_gvsoc.py --write): their calibrated compute
+    is scale[conv_path] x the kernel model's compute + per_tile_cycles x tiles, and
+    per_layer_cycles replaces LAYER_OVH. Every other op keeps the kernel model as it is.
+    """
+    fit = target.get("cost_fit")
+    if fit is None or geom.op != "conv":
+        return {"scale": 1.0, "per_tile_cycles": 0.0, "per_layer_cycles": LAYER_OVH}
+    return {"scale": fit["conv_scale"][conv_path(geom)], "per_tile_cycles": fit["conv_per_tile_cycles"],
+            "per_layer_cycles": fit["conv_per_layer_cycles"]}
+
+
+def calibrated_compute(compute, n_tiles, fit: dict):
+    """The kernel model's compute cycles of a layer corrected by its calibration (see calibration)."""
+    return fit["scale"] * compute + fit["per_tile_cycles"] * n_tiles
+
+
+def layer_cycles(compute, dma, n_tiles, double_buffered: bool, per_layer_cycles=LAYER_OVH):
     """Total cycles of a layer from its compute and DMA totals (see module docstring)."""
     if double_buffered:
         overlapped = dma / n_tiles + np.maximum(compute, dma * (n_tiles - 1) / n_tiles)
-        return LAYER_OVH + np.where(n_tiles > 1, overlapped, compute + dma)
-    return LAYER_OVH + compute + dma
+        return per_layer_cycles + np.where(n_tiles > 1, overlapped, compute + dma)
+    return per_layer_cycles + compute + dma
 
 
 def peak_macs_per_cycle(target: dict) -> int:

@@ -74,14 +74,16 @@ def plan_layer(graph: IntGraph, layer: Layer, target: dict) -> LayerPlan:
     fits = l1_total <= budget
     if not fits.any():
         raise _too_big(layer, (h.size, w.size, c.size), terms, buffers, scratch_c, l1_total, budget)
-    compute = full(cost.compute_total(geom, h, w, c, cores))
+    model_compute = full(cost.compute_total(geom, h, w, c, cores))
+    fit = cost.calibration(geom, target)
+    compute = cost.calibrated_compute(model_compute, n_tiles, fit)
     # kernel policy as a tie-break: H_out % 8, even W_out, C_out % 4 (or the full axis)
     misaligned = full(sum((ax.size % m != 0) & (ax.size != n) for ax, m, n in zip((h, w, c), AXIS_MULTIPLE, geom.out_shape)))
     best = None
     for order in ORDERS:
         moved = {k: full(v) for k, v in traffic(geom, h, w, c, order).items()}
         dma = full(cost.dma_cycles(moved, target))
-        cycles = np.where(fits, cost.layer_cycles(compute, dma, n_tiles, double_buffer), np.inf)
+        cycles = np.where(fits, cost.layer_cycles(compute, dma, n_tiles, double_buffer, fit["per_layer_cycles"]), np.inf)
         # lexsort: the last key is primary -> fastest, then fewest tiles, then aligned, then least L1
         keys = [a.ravel() for a in (l1_total, misaligned, n_tiles, cycles)]
         i = np.unravel_index(np.lexsort(keys)[0], grid)
@@ -95,6 +97,7 @@ def plan_layer(graph: IntGraph, layer: Layer, target: dict) -> LayerPlan:
     macs = layer_macs(graph, layer)
     cycles = int(round(float(cycles)))
     est = {"label": cost.LABEL, "cycles": cycles, "compute_cycles": int(round(float(compute[i]))),
+           "model_compute_cycles": int(round(float(model_compute[i]))),
            "dma_cycles": int(round(float(dma))), "mac_per_cycle": macs / cycles,
            "peak_pct": 100.0 * macs / cycles / cost.peak_macs_per_cycle(target)}
     return LayerPlan(layer.name, layer.op, tile_shape, make_tiles(geom, tile_shape, order), l1, int(dma_bytes), est,
