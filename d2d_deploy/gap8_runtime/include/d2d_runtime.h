@@ -20,7 +20,8 @@
  *  - gvsoc: bare-metal GAP8, no SDK (backends/gvsoc/, run on GVSoC gap8_revc): the cluster
  *           DMA programmed directly, asynchronous; forks on the 8 real cores; L1 at fixed
  *           addresses; d2d_perf_read = core 0's cycle counter, d2d_perf_dma = its cycles
- *           waiting in d2d_dma_wait. Built with -DD2D_BACKEND_GVSOC (Makefile.gvsoc).
+ *           waiting in d2d_dma_wait. Built with -DD2D_BACKEND_GVSOC (Makefile.gvsoc). It has no
+ *           L3: codegen refuses a plan with streamed params for it.
  *
  * Execution model (all backends): the per-layer tile loop runs on ONE core (the cluster
  * master, core 0): it issues DMA, waits, and calls d2d_team_fork(n_cores, fn, arg) for the
@@ -51,6 +52,7 @@
 
 #ifdef D2D_BACKEND_PMSIS
 #include "pmsis.h"
+#include "pmsis/drivers/hyperbus.h" /* pi_cl_hyper_req_t: an L3 job */
 #endif
 
 #ifdef __cplusplus
@@ -117,6 +119,45 @@ void d2d_dma_l2_to_l1_2d_async(d2d_dma_job_t *job, void *l1, const void *l2, uin
 void d2d_dma_l1_to_l2_2d_async(d2d_dma_job_t *job, void *l2, const void *l1, uint32_t count,
                                uint32_t chunk, uint32_t l2_stride);
 void d2d_dma_wait(d2d_dma_job_t *job);
+
+/* ---- L3 (HyperRAM) <-> L2 ------------------------------------------------------------
+ * L3 is a memory of its own, addressed by byte offsets from 0 (the plan's L3 addresses). The
+ * generated project's L3 image (l3_image.bin: the packed params of the streamed layers, at the
+ * plan's offsets) is L3 bytes [0, image_bytes); activations spilled to L3 live after it.
+ * d2d_l3_configure: before d2d_l3_init, says what to load: host/rv32 `image` = the image
+ *   embedded in the program (l3_image.c), pmsis NULL (the image is the file l3_image.bin of
+ *   the flash's read-only file system, image_bytes its size, checked); l3_bytes = the L3 the
+ *   plan uses (image + spilled activations).
+ * d2d_l3_init: makes the image readable at L3 address 0 (host/rv32: a block of l3_bytes
+ *   holding a copy of the image; pmsis: opens the HyperRAM, allocates l3_bytes, copies the
+ *   image from flash). 0, or -1 after printing the reason. On pmsis call it on the FC at
+ *   start-up (d2d_network_init does).
+ * d2d_l3_to_l2_async / d2d_l2_to_l3_async: start one copy of `bytes` (>= 1) between L2 and
+ *   L3 [l3_addr, l3_addr + bytes) (inside l3_bytes); d2d_l3_wait completes it. As with the
+ *   DMA, the job must stay untouched until its wait and may be reused after it. host/rv32:
+ *   the copy is made AT THE WAIT (with D2D_DMA_RANDOM_SEED possibly earlier), the destination
+ *   is poisoned from issue to wait, and a job reused before its wait, a wait on a job never
+ *   issued, a transfer outside L3, or two transfers in flight whose L2 or L3 bytes overlap
+ *   (one of them writing those bytes) abort with a message. pmsis: the PMSIS HyperBus
+ *   driver's cluster requests (pi_cl_hyper_read/write + their wait), issued on the cluster
+ *   master. */
+typedef struct d2d_l3_job {
+#ifdef D2D_BACKEND_PMSIS
+    pi_cl_hyper_req_t req;
+#else
+    uint8_t *dst; /* host/rv32: the copy done at completion */
+    const uint8_t *src;
+    uint32_t bytes;
+    uint32_t to_l3; /* 1: dst is in L3, 0: src is */
+#endif
+    uint32_t state; /* host/rv32: issued marker, checked by d2d_l3_wait */
+} d2d_l3_job_t;
+
+void d2d_l3_configure(const uint8_t *image, uint32_t image_bytes, uint32_t l3_bytes);
+int d2d_l3_init(void);
+void d2d_l3_to_l2_async(d2d_l3_job_t *job, void *l2, uint32_t l3_addr, uint32_t bytes);
+void d2d_l2_to_l3_async(d2d_l3_job_t *job, uint32_t l3_addr, const void *l2, uint32_t bytes);
+void d2d_l3_wait(d2d_l3_job_t *job);
 
 /* ---- team ------------------------------------------------------------------------------
  * d2d_team_fork: runs fn(arg) on core ids 0..n_cores-1 (1 <= n_cores <= D2D_MAX_CORES) and

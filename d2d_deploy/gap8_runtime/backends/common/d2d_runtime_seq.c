@@ -15,6 +15,11 @@
  * order. The counter spent in the DMA calls (poisoning and copies) is accumulated for
  * d2d_perf_dma.
  *
+ * L3 (d2d_l3_*) is one more heap block, of exactly the L3 bytes the plan uses, filled with the
+ * program's L3 image at d2d_l3_init; its transfers follow the same rules as the DMA's: poison
+ * at issue, copy at the wait (or, in random mode, earlier), overlapping in-flight transfers
+ * and job reuse refused. Their counter is accumulated for d2d_perf_dma too.
+ *
  * Misuse that GAP8 would turn into silent corruption or a hang (a wait on a job never
  * issued, a transfer over the DMA's 16-bit size, more than D2D_DMA_MAX_OUTSTANDING jobs
  * outstanding, a fork inside a fork, L1 exhausted) prints one line naming the call and the
@@ -251,6 +256,132 @@ void d2d_dma_wait(d2d_dma_job_t *job)
     for (; k + 1 < n_outstanding; k++)
         outstanding[k] = outstanding[k + 1];
     n_outstanding--;
+    job->state = D2D_JOB_WAITED;
+    dma_counter_total += d2d_perf_read() - t0;
+}
+
+/* ---- L3: a separate block of memory, transfers completing at their wait like the DMA ---- */
+
+#define D2D_L3_MAX_OUTSTANDING 8u /* in-flight L3 transfers checked against each other */
+
+static const uint8_t *l3_image;
+static uint32_t l3_image_bytes, l3_size;
+static uint8_t *l3_mem;
+static d2d_l3_job_t *l3_outstanding[D2D_L3_MAX_OUTSTANDING];
+static uint32_t n_l3_outstanding;
+
+void d2d_l3_configure(const uint8_t *image, uint32_t image_bytes, uint32_t l3_bytes)
+{
+    l3_image = image;
+    l3_image_bytes = image_bytes;
+    l3_size = l3_bytes;
+}
+
+int d2d_l3_init(void)
+{
+    if (l3_image == NULL || l3_image_bytes > l3_size) {
+        d2d_print("d2d_l3_init: no L3 image, or an image of %lu B larger than the %lu B of L3 (d2d_l3_configure)\n",
+                  (unsigned long)l3_image_bytes, (unsigned long)l3_size);
+        return -1;
+    }
+    free(l3_mem);
+    l3_mem = (uint8_t *)malloc(l3_size ? l3_size : 1u); /* exactly l3_size: ASan sees a transfer past it */
+    if (l3_mem == NULL) {
+        d2d_print("d2d_l3_init: cannot allocate the %lu B of emulated L3\n", (unsigned long)l3_size);
+        return -1;
+    }
+    memcpy(l3_mem, l3_image, l3_image_bytes);
+    memset(l3_mem + l3_image_bytes, 0xa5, l3_size - l3_image_bytes); /* spilled activations: garbage until written */
+    n_l3_outstanding = 0;
+    return 0;
+}
+
+static uint32_t l3_outstanding_index(const d2d_l3_job_t *job)
+{
+    uint32_t k;
+    for (k = 0; k < n_l3_outstanding && l3_outstanding[k] != job; k++)
+        ;
+    return k;
+}
+
+static void l3_complete(d2d_l3_job_t *job)
+{
+    memcpy(job->dst, job->src, job->bytes);
+    job->state = D2D_JOB_DONE;
+}
+
+static void l3_maybe_complete_one(void)
+{
+    if (random_state != 0 && n_l3_outstanding > 0 && (xorshift(&random_state) & 1u)) {
+        d2d_l3_job_t *job = l3_outstanding[xorshift(&random_state) % n_l3_outstanding];
+        if (job->state == D2D_JOB_ISSUED)
+            l3_complete(job);
+    }
+}
+
+static int ranges_overlap(const uint8_t *a, const uint8_t *b, uint32_t n, uint32_t m)
+{
+    return a < b + m && b < a + n;
+}
+
+static void l3_issue(d2d_l3_job_t *job, uint8_t *l2, uint32_t l3_addr, uint32_t bytes, uint32_t to_l3, const char *what)
+{
+    uint8_t *l3;
+    uint32_t t0 = d2d_perf_read();
+    if (l3_mem == NULL)
+        d2d_fail("%s: L3 not initialised (d2d_l3_init)", what);
+    if (bytes == 0 || l3_addr > l3_size || bytes > l3_size - l3_addr)
+        d2d_fail("%s: L3 bytes [%lu, %lu) outside the %lu B of L3", what, (unsigned long)l3_addr,
+                 (unsigned long)l3_addr + bytes, (unsigned long)l3_size);
+    if (l3_outstanding_index(job) < n_l3_outstanding)
+        d2d_fail("%s: L3 job %p reused before its wait", what, (void *)job);
+    l3_maybe_complete_one();
+    if (n_l3_outstanding == D2D_L3_MAX_OUTSTANDING)
+        d2d_fail("%s: more than %u L3 transfers in flight", what, D2D_L3_MAX_OUTSTANDING);
+    l3 = l3_mem + l3_addr;
+    for (uint32_t k = 0; k < n_l3_outstanding; k++) {
+        const d2d_l3_job_t *o = l3_outstanding[k];
+        const uint8_t *o_l2 = o->to_l3 ? o->src : o->dst, *o_l3 = o->to_l3 ? o->dst : o->src;
+        if (ranges_overlap(l2, o_l2, bytes, o->bytes) && (!to_l3 || !o->to_l3))
+            d2d_fail("%s: its L2 bytes overlap those of an L3 transfer still in flight (%s L2): wait for that one first",
+                     what, o->to_l3 ? "from" : "into");
+        if (ranges_overlap(l3, o_l3, bytes, o->bytes) && (to_l3 || o->to_l3))
+            d2d_fail("%s: its L3 bytes [%lu, %lu) overlap those of an L3 transfer still in flight (%s L3): wait for "
+                     "that one first", what, (unsigned long)l3_addr, (unsigned long)l3_addr + bytes,
+                     o->to_l3 ? "into" : "from");
+    }
+    job->dst = to_l3 ? l3 : l2;
+    job->src = to_l3 ? l2 : l3;
+    job->bytes = bytes;
+    job->to_l3 = to_l3;
+    job->state = D2D_JOB_ISSUED;
+    memset(job->dst, (uint8_t)(xorshift(&poison_state) >> 24), bytes);
+    l3_outstanding[n_l3_outstanding++] = job;
+    dma_counter_total += d2d_perf_read() - t0;
+}
+
+void d2d_l3_to_l2_async(d2d_l3_job_t *job, void *l2, uint32_t l3_addr, uint32_t bytes)
+{
+    l3_issue(job, (uint8_t *)l2, l3_addr, bytes, 0, "d2d_l3_to_l2_async");
+}
+
+void d2d_l2_to_l3_async(d2d_l3_job_t *job, uint32_t l3_addr, const void *l2, uint32_t bytes)
+{
+    l3_issue(job, (uint8_t *)(uintptr_t)l2, l3_addr, bytes, 1, "d2d_l2_to_l3_async");
+}
+
+void d2d_l3_wait(d2d_l3_job_t *job)
+{
+    uint32_t t0 = d2d_perf_read();
+    uint32_t k = l3_outstanding_index(job);
+    if (k == n_l3_outstanding)
+        d2d_fail("d2d_l3_wait: L3 job %p was not issued (or was already waited for)", (void *)job);
+    l3_maybe_complete_one();
+    if (job->state == D2D_JOB_ISSUED)
+        l3_complete(job);
+    for (; k + 1 < n_l3_outstanding; k++)
+        l3_outstanding[k] = l3_outstanding[k + 1];
+    n_l3_outstanding--;
     job->state = D2D_JOB_WAITED;
     dma_counter_total += d2d_perf_read() - t0;
 }
