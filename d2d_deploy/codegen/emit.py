@@ -22,12 +22,13 @@ import d2d_deploy
 from d2d_deploy import gap_sdk, kernel_select
 from d2d_deploy.codegen import tile_table
 from d2d_deploy.codegen.gvsoc import gvsoc_context
+from d2d_deploy.codegen.l3 import IMAGE_FILE, IMAGE_SECTION, POINTER_FIELDS, L3Project, l3_project
 from d2d_deploy.codegen.layer_sources import LayerSource, c_ident, layer_sources
 from d2d_deploy.codegen.weights import ConstArray, c_literal, layer_constants
 from d2d_deploy.errors import D2DError
 from d2d_deploy.ir import IntGraph, layer_macs
 from d2d_deploy.planner.types import NetworkPlan
-from d2d_deploy.runtime_build import BACKEND_DIRS, RUNTIME_DIR, RV32_MEMORY_FLAGS
+from d2d_deploy.runtime_build import BACKEND_DIRS, RUNTIME_DIR, RV32_L3_MEMORY_FLAGS, RV32_MEMORY_FLAGS
 
 RUNTIME_DIRS = ("include", "src", "backends")
 RUNTIME_SUFFIXES = (".c", ".h", ".S", ".ld", ".md")
@@ -96,8 +97,12 @@ def _frame_offsets(graph: IntGraph, plan: NetworkPlan) -> list[int]:
         raise D2DError("plan: no L2 buffers input_frame.0/.1 for the camera frames; re-plan for this model") from None
 
 
+# L2Buffer kinds inside the arena (the L3 stream slots and row-group stages are arena bytes too)
+ARENA_KINDS = ("activation", "input", "l3_stream", "l3_stage")
+
+
 def _arena_bytes(plan: NetworkPlan) -> int:
-    ends = [b.offset + b.size for b in plan.l2_buffers if b.kind in ("activation", "input")]
+    ends = [b.offset + b.size for b in plan.l2_buffers if b.kind in ARENA_KINDS]
     return (max(ends) + 3) // 4 * 4
 
 
@@ -163,11 +168,20 @@ def _layer_context(graph: IntGraph, src: LayerSource, consts: dict[str, ConstArr
     }
 
 
-def _rv32_link_flags(ld_scripts: list[str]) -> str:
-    """The runtime's linker script if it has one, else picolibc's with the memory map of runtime_build."""
+def _rv32_link_flags(ld_scripts: list[str], l3: L3Project | None) -> str:
+    """The runtime's linker script if it has one, else picolibc's with the memory map of
+    runtime_build (the one with room for an embedded L3 image when the project has one)."""
     if ld_scripts:
         return f"-T {ld_scripts[0]}"
-    return " ".join(RV32_MEMORY_FLAGS)
+    return " ".join(RV32_L3_MEMORY_FLAGS if l3 is not None else RV32_MEMORY_FLAGS)
+
+
+def _l3_context(l3: L3Project | None) -> dict | None:
+    """network.c's L3 tables: one row per streamed layer (layer -> its row, -1 = none)."""
+    if l3 is None:
+        return None
+    return {"streams": l3.streams, "fields": POINTER_FIELDS, "image_bytes": len(l3.image), "l3_bytes": l3.l3_bytes,
+            "image_file": IMAGE_FILE, "image_section": IMAGE_SECTION}
 
 
 def dma_max_outstanding(target: dict) -> int:
@@ -208,11 +222,15 @@ def _static_files() -> dict[str, bytes]:
 def generate(graph: IntGraph, plan: NetworkPlan, model_name: str = "model.q.onnx") -> dict[str, bytes]:
     """All files of the project for `graph` tiled by `plan` (relative path -> content)."""
     srcs = layer_sources(graph, plan)
+    l3 = l3_project(graph, plan, srcs)
+    streamed = {s.layer: k for k, s in enumerate(l3.streams)} if l3 is not None else {}
     consts = layer_constants(graph, [s.cid for s in srcs])
     tensors = _tensor_table(graph, plan)
     tensor_index = {t.name: t.index for t in tensors}
     n_cores = int(plan.target["cores"])
     layers = [_layer_context(graph, s, consts[s.cid], tensor_index, n_cores) for s in srcs]
+    for i in streamed:  # its params are in an L2 stream slot, set by network.c per run
+        layers[i].update(weight_sym="NULL", kappa_sym="NULL", lambda_sym="NULL", lut_sym="NULL")
     runtime = runtime_files()
     backend_srcs = {b: sorted(p for p in runtime if p.startswith(tuple(f"runtime/backends/{d}/" for d in BACKEND_DIRS[b]))
                            and p.endswith((".c", ".S"))) for b in BACKEND_DIRS}
@@ -226,10 +244,12 @@ def generate(graph: IntGraph, plan: NetworkPlan, model_name: str = "model.q.onnx
         "frame_offsets": _frame_offsets(graph, plan), "arena_bytes": _arena_bytes(plan),
         "l1_bytes": max(s.l1.total for s in srcs),
         "dma_max_outstanding": dma_max_outstanding(plan.target),
-        "arrays": [a for s in srcs for _, a in sorted(consts[s.cid].items())],
+        "arrays": [a for s in srcs if s.index not in streamed for _, a in sorted(consts[s.cid].items())],
+        "l3": _l3_context(l3), "l3_stream_of": [streamed.get(s.index, -1) for s in srcs],
+        "l3_srcs": ["l3_image.c"] if l3 is not None else [],
         "decode": decode[-1] if decode else None, "n_cores": n_cores,
         "target": plan.target, "layer_files": [entry["file"] for entry in layers],
-        "common_srcs": common_srcs, "backend_srcs": backend_srcs, "rv32_link_flags": _rv32_link_flags(ld_scripts),
+        "common_srcs": common_srcs, "backend_srcs": backend_srcs, "rv32_link_flags": _rv32_link_flags(ld_scripts, l3),
         "app_name": "d2d_" + c_ident(graph.name),
         "stacks_bytes": plan.target["l1"]["stacks_bytes"],
         "gap_sdk": {"commit": gap_sdk.SDK_COMMIT, "configs": sorted(gap_sdk.CONFIGS)},
@@ -243,6 +263,9 @@ def generate(graph: IntGraph, plan: NetworkPlan, model_name: str = "model.q.onnx
     layer_template = env.get_template("layer.c.j2")
     for entry in layers:
         files[entry["file"]] = layer_template.render({**ctx, "L": entry}).encode()
+    if l3 is not None:
+        files[IMAGE_FILE] = l3.image
+        files["l3_image.c"] = env.get_template("l3_image.c.j2").render(ctx).encode()
     files.update(_static_files())
     files.update(runtime)
     files["manifest.json"] = (json.dumps(manifest(graph, plan, ctx, files), indent=1, sort_keys=True) + "\n").encode()
@@ -260,4 +283,6 @@ def manifest(graph: IntGraph, plan: NetworkPlan, ctx: dict, files: dict[str, byt
         "layers": [{"name": e["name"], "op": e["op"], "cid": e["cid"], "output": graph.layers[i].output,
                     "macs": e["macs"], "n_tiles": len(e["tiles"])} for i, e in enumerate(ctx["layers"])],
         "files": sorted(files),
+        **({"l3": {"image": IMAGE_FILE, "image_bytes": ctx["l3"]["image_bytes"], "l3_bytes": ctx["l3"]["l3_bytes"],
+                   "streamed_layers": [graph.layers[s.layer].name for s in ctx["l3"]["streams"]]}} if ctx["l3"] else {}),
     }

@@ -3,7 +3,8 @@
 The image is every allocated section of the linked program that lands in L2: code, constants
 (weights, kappa/lambda, LUTs, tile tables), data, bss, the stack the linker reserves and the
 libraries linked in. Thread-local templates (.tbss, SHF_TLS without contents) are not counted:
-their bytes are reserved by another section. A backend's built program is described by a
+their bytes are reserved by another section, and neither is the L3 image a project with
+streamed params links in for the emulation (section codegen/l3.IMAGE_SECTION: it is L3). A backend's built program is described by a
 ProgramElf: where its ELF is in the project, the readelf that reads it, and which address
 ranges are L2 (None: the whole image, as for the rv32 build on QEMU's flat RAM). A backend
 with its own ELF (e.g. a GVSoC build) registers one in PROGRAM_ELFS.
@@ -16,6 +17,7 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
+from d2d_deploy.codegen.l3 import IMAGE_SECTION
 from d2d_deploy.errors import BuildError
 
 
@@ -45,7 +47,7 @@ def l2_sections(elf: Path, readelf: str, l2_ranges) -> dict[str, int]:
         if not m:
             continue
         name, kind, addr, size, flags = m.group(1), m.group(2), int(m.group(3), 16), int(m.group(4), 16), m.group(5)
-        if "A" not in flags or size == 0 or ("T" in flags and kind == "NOBITS"):
+        if "A" not in flags or size == 0 or ("T" in flags and kind == "NOBITS") or name == IMAGE_SECTION:
             continue
         if l2_ranges is None or any(lo <= addr < hi for lo, hi in l2_ranges):
             sections[name] = size
