@@ -209,3 +209,32 @@ TEST_NETWORKS = {
     "functional": (functional, Functional.input_shape),
     "fcnn_small": (fcnn_small, (1, 48, 48)),
 }
+
+
+class HeavyParams(nn.Module):
+    """32x32x3 -> 10 with 1.07 MB of int8 weights on small maps (issue 12: weights over L2):
+    3x3 convs 3->32 s2, 32->128 s2, 128->128 s2 (4x4 from here), 3 x 128->128, 128->192, 192->128
+    (147-221 kB of weights each), global average pool, Linear 128->10."""
+
+    input_shape = (3, 32, 32)
+
+    def __init__(self):
+        super().__init__()
+        chans = [(3, 32, 2), (32, 128, 2), (128, 128, 2), (128, 128, 1), (128, 128, 1), (128, 128, 1),
+                 (128, 192, 1), (192, 128, 1)]
+        self.features = nn.Sequential(*[m for cin, cout, s in chans for m in _cbr(cin, cout, 3, s)])
+        self.head = nn.Linear(128, 10)
+
+    def forward(self, x):
+        return self.head(torch.flatten(F.adaptive_avg_pool2d(self.features(x), 1), 1))
+
+
+def heavy_params(seed: int = 0) -> nn.Module:
+    return _build(HeavyParams, seed)
+
+
+# Networks that do not fit the GAP8's L2 without L3 (kept out of TEST_NETWORKS, which every
+# L2-only stage iterates over); the Frontnet baseline is d2d_drone.models.frontnet:Frontnet.
+OVER_L2_NETWORKS = {
+    "heavy_params": (heavy_params, HeavyParams.input_shape),
+}
