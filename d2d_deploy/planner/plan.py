@@ -20,7 +20,7 @@ from d2d_deploy.planner import cost
 from d2d_deploy.planner.l1 import buffer_count, l1_terms, l1_usage, scratch
 from d2d_deploy.planner.l2 import plan_l2
 from d2d_deploy.planner.tiler import AXIS_MULTIPLE, ORDERS, AxisOptions, layer_geometry, make_tiles, search_axes, traffic
-from d2d_deploy.planner.types import L1Usage, L2Buffer, LayerPlan, NetworkPlan, Tile
+from d2d_deploy.planner.types import L1Usage, L2Buffer, L3Buffer, LayerPlan, NetworkPlan, Tile
 
 PLAN_FORMAT = "d2d_deploy.plan"
 PLAN_VERSION = 1
@@ -156,7 +156,8 @@ def load_plan(path: str | Path) -> NetworkPlan:
                                "tiles": [Tile(**_tuples(t, ("out_h", "out_w", "out_c", "in_h", "in_w", "in_c", "pad")))
                                          for t in lp["tiles"]]})
                   for lp in data["layers"]]
-        body = {k: v for k, v in data.items() if k not in ("format", "version", "layers", "l2_buffers")}
-        return NetworkPlan(layers=layers, l2_buffers=[L2Buffer(**b) for b in data["l2_buffers"]], **body)
+        body = {k: v for k, v in data.items() if k not in ("format", "version", "layers", "l2_buffers", "l3_buffers")}
+        return NetworkPlan(layers=layers, l2_buffers=[L2Buffer(**b) for b in data["l2_buffers"]],
+                           l3_buffers=[L3Buffer(**b) for b in data.get("l3_buffers", [])], **body)
     except (KeyError, TypeError) as exc:
         raise PlanFormatError(f"plan '{path}': malformed ({type(exc).__name__}: {exc})") from None

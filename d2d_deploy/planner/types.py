@@ -34,6 +34,35 @@ buffer; the graph's input tensor is whichever frame is current) and kind "activa
 layer output, by tensor name); after it the resident weights, kind "weights", one buffer per
 array named "<layer>.weight" | ".kappa" | ".lambda" | ".kappa2" | ".lut" (codegen may emit
 these as const arrays instead). l2_used = code reserve + arena + weights + tile tables.
+
+L3 (planner/l3.py; the AI-deck's HyperRAM, target l3.hyperram_bytes). Rule zero: a network whose
+L2 plan fits (target l2.total_bytes, `--l2` overrides it) gets exactly today's plan and the
+neutral defaults below (params_home "l2", -1, 0, [], {}). Otherwise:
+- Streamed params. A layer's params = the arrays of l2.weight_arrays(layer) in that order
+  (weight | kappa | lambda | kappa2 | lut, as the layer has them), each padded to 4 bytes,
+  packed contiguously (params_bytes = that sum; filled for EVERY layer with params, in L2 or
+  not). Layers with params_home "l3" have their packed params at params_l3_offset in L3 (the L3
+  image, l3_image.bin: byte 0 = L3 address 0) and no "weights" L2Buffers; they run from L2
+  stream buffer "l3_stream.<params_slot>" (kind "l3_stream", two slots .0/.1, each as large as
+  the largest params_bytes using it, live the whole frame). The L3->L2 copy into the slot is
+  issued right before layer params_issue_before runs (<= own index; == own index: not hidden)
+  and waited for right before the layer itself runs. Guarantee: no layer running in
+  [params_issue_before, own index) reads that slot, and no other streamed layer's copy into
+  the same slot is in flight meanwhile (issue windows of one slot never overlap).
+- Activation spill. An L3-resident activation tensor has no arena L2Buffer: it is an
+  L3Buffer(kind "activation") after the params image. Every layer reading or writing one has
+  row_groups: [{"out_h": [r0, r1], "in_h": [a, b], "tiles": [t0, t1]}, ...]: output rows
+  [r0, r1) are produced by tiles [t0, t1) of `tiles` (contiguous, in execution order, each tile
+  in exactly one group; groups in order, covering all output rows), reading only input rows
+  [a, b) (clipped, halos included) of every L3-resident input. Each such tensor T has two
+  stage buffers "stage.<T>.0/.1" (kind "l3_stage", rows x W x C bytes of the largest row
+  range any group moves, live over the layers that use them); group g uses slot g % 2
+  (L3_CONTRACT.md "Row-group execution"). The tile tables keep ABSOLUTE offsets.
+- l3_est of a layer (ESTIMATE, planner/l3_cost.py): l3_bytes moved L3<->L2 for the layer,
+  l3_cycles, hidden (bool: the copy overlaps earlier compute fully), exposed_cycles (added to
+  est["cycles"]). NetworkPlan: l3_buffers (params, then activations; offsets in L3 bytes),
+  l3_capacity (target l3.hyperram_bytes, 0 when L3 is unused), l3_used, l3_image_bytes (the
+  params part = size of l3_image.bin).
 """
 from __future__ import annotations
 
@@ -78,16 +107,31 @@ class LayerPlan:
     dma_bytes: int  # L2<->L1 bytes moved for the whole layer (in + out + weights + kappa/lambda)
     est: dict[str, Any] = field(default_factory=dict)  # cost-model estimate: cycles, mac_per_cycle, ...
     order: str = "hwc"  # tile enumeration: "hwc" channel tiles innermost, "chw" outermost
+    params_home: str = "l2"  # "l2" (resident const arrays) | "l3" (streamed through an l3_stream slot)
+    params_l3_offset: int = -1  # byte offset of the packed params in L3 (params_home == "l3")
+    params_bytes: int = 0  # bytes of the packed params (each array padded to 4 B); every layer with params
+    params_slot: int = -1  # L2 buffer "l3_stream.<slot>" holding the params while the layer runs
+    params_issue_before: int = -1  # layer index before whose run the L3->L2 copy is issued (<= own index)
+    row_groups: list[dict] = field(default_factory=list)  # {"out_h": [r0, r1], "in_h": [a, b], "tiles": [t0, t1]}
+    l3_est: dict[str, Any] = field(default_factory=dict)  # l3_bytes, l3_cycles, hidden, exposed_cycles (ESTIMATE)
 
 
 @dataclass
 class L2Buffer:
-    name: str  # tensor name, "weights", or "input_frame.1" (camera double buffer)
-    kind: str  # "activation" | "weights" | "input"
+    name: str  # tensor name, "<layer>.<array>", "input_frame.1", "l3_stream.0", "stage.<tensor>.1"
+    kind: str  # "activation" | "weights" | "input" | "l3_stream" | "l3_stage"
     offset: int  # bytes from the start of the L2 arena
     size: int
     first: int  # index of the first layer that writes/reads it (-1 = before the network)
     last: int  # index of the last layer that reads it
+
+
+@dataclass
+class L3Buffer:
+    name: str  # "<layer>.params" (kind "params") or the tensor name (kind "activation")
+    kind: str  # "params" | "activation"
+    offset: int  # bytes from L3 address 0 (params: = offset in l3_image.bin)
+    size: int
 
 
 @dataclass
@@ -105,6 +149,10 @@ class NetworkPlan:
     l2_arena_bytes: int = 0  # activation arena incl. the two input frames
     l2_peak_layer: str = ""  # layer with the most live activation bytes
     l2_tables_bytes: int = 0  # the C tile tables (codegen/tile_table.py)
+    l3_buffers: list[L3Buffer] = field(default_factory=list)
+    l3_capacity: int = 0  # bytes of L3 (target l3.hyperram_bytes) when L3 is used, else 0
+    l3_used: int = 0  # bytes: params image + L3-resident activations
+    l3_image_bytes: int = 0  # bytes of the params image (l3_image.bin)
 
     def layer(self, name: str) -> LayerPlan:
         return next(lp for lp in self.layers if lp.name == name)
