@@ -100,17 +100,25 @@ def tables_bytes(layer_plans) -> int:
     return sum(table_bytes(count_shapes(lp.tiles), len(lp.tiles)) for lp in layer_plans)
 
 
-def plan_l2(graph: IntGraph, target: dict, layer_plans) -> L2Plan:
-    """Place every L2 buffer; a network over the target's L2 is a BudgetError naming the peak layer."""
+def plan_l2(graph: IntGraph, target: dict, layer_plans, streamed: frozenset = frozenset(),
+            spilled: frozenset = frozenset(), extra: tuple = (), check: bool = True) -> L2Plan:
+    """Place every L2 buffer; with `check`, a network over the target's L2 is a BudgetError naming
+    the peak layer. The L3 step (planner/l3.py) passes the layers whose params are `streamed`
+    (no resident arrays), the activation tensors `spilled` to L3 (no arena buffer) and the
+    `extra` arena buffers it needs (l3_stream slots, l3_stage buffers); the defaults are the
+    plan without L3."""
     n_layers = len(graph.layers)
     align = target["l2"]["align_bytes"]
     frame = graph.tensor(graph.input).nbytes
     arena = [L2Buffer(f"input_frame.{k}", "input", 0, frame, -1, n_layers - 1) for k in (0, 1)]
     arena += [L2Buffer(name, "activation", 0, graph.tensor(name).nbytes, first, last)
-              for name, (first, last) in lifetimes(graph).items()]
+              for name, (first, last) in lifetimes(graph).items() if name not in spilled]
+    arena += list(extra)
     arena_bytes = place_greedy_by_size(arena, align)
     weights, offset = [], arena_bytes
     for layer in graph.layers:
+        if layer.name in streamed:
+            continue
         for name, size in weight_arrays(graph, layer):
             weights.append(L2Buffer(name, "weights", offset, size, -1, n_layers - 1))
             offset += _align(size, align)
@@ -123,9 +131,15 @@ def plan_l2(graph: IntGraph, target: dict, layer_plans) -> L2Plan:
     plan = L2Plan(arena + weights, capacity, reserve + arena_bytes + weights_bytes + tables,
                   reserve + weights_bytes + tables + live[peak], reserve, weights_bytes, arena_bytes, tables, live,
                   graph.layers[peak].name)
-    if plan.used > capacity:
-        raise BudgetError(
-            f"network needs {plan.used:,} B of L2 (code reserve {reserve:,} (ESTIMATE) + weights {weights_bytes:,} + "
-            f"tile tables {tables:,} + activation arena {arena_bytes:,}; peak at layer '{plan.peak_layer}' with "
-            f"{live[peak]:,} B of live activations and frames); capacity {capacity:,} B, {plan.used - capacity:,} B over")
+    if check and plan.used > capacity:
+        raise BudgetError(over_budget_message(plan))
     return plan
+
+
+def over_budget_message(plan: L2Plan, what: str = "activation arena") -> str:
+    """'network needs ... B of L2 (parts; peak layer); capacity ..., ... B over' for an L2 plan."""
+    peak = max(plan.live_bytes)
+    return (f"network needs {plan.used:,} B of L2 (code reserve {plan.code_reserve:,} (ESTIMATE) + weights "
+            f"{plan.weights_bytes:,} + tile tables {plan.tables_bytes:,} + {what} {plan.arena_bytes:,}; peak at layer "
+            f"'{plan.peak_layer}' with {peak:,} B of live activations and frames); capacity {plan.capacity:,} B, "
+            f"{plan.used - plan.capacity:,} B over")

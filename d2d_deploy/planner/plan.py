@@ -3,7 +3,9 @@
 Per layer, every candidate tile shape (tiler.search_axes: sizes giving distinct tile counts,
 multiples of 8/2/4, full sizes) in both loop orders is sized with the L1 formula (l1.py) and
 costed with the GAP8 estimate (cost.py), all at once as numpy arrays; the fastest tiling that
-fits the L1 tile budget wins (ties: fewer tiles, then sizes aligned to 8/2/4, then less L1). Then the static L2 plan (l2.py).
+fits the L1 tile budget wins (ties: fewer tiles, then sizes aligned to 8/2/4, then less L1). Then the static L2 plan (l2.py);
+only if it does not fit, the L3 step (l3.py: params streamed from HyperRAM, then activations
+spilled along H) and its cost (l3_cost.py).
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from d2d_deploy.ir import IntGraph, Layer, layer_macs
 from d2d_deploy.planner import cost
 from d2d_deploy.planner.l1 import buffer_count, l1_terms, l1_usage, scratch
 from d2d_deploy.planner.l2 import plan_l2
+from d2d_deploy.planner.l3 import packed_params_bytes, place_l3
 from d2d_deploy.planner.tiler import AXIS_MULTIPLE, ORDERS, AxisOptions, layer_geometry, make_tiles, search_axes, traffic
 from d2d_deploy.planner.types import L1Usage, L2Buffer, L3Buffer, LayerPlan, NetworkPlan, Tile
 
@@ -55,8 +58,8 @@ def _too_big(layer: Layer, sizes: tuple, terms: dict, buffers, scratch_c, l1_tot
     return err
 
 
-def plan_layer(graph: IntGraph, layer: Layer, target: dict) -> LayerPlan:
-    """The fastest tiling of one layer that fits the target's L1 tile budget."""
+def plan_layer(graph: IntGraph, layer: Layer, target: dict, orders: tuple[str, ...] = ORDERS) -> LayerPlan:
+    """The fastest tiling of one layer that fits the target's L1 tile budget (loop orders `orders`)."""
     geom = layer_geometry(graph, layer)
     h, w, c = (_on_axis(ax, axis) for axis, ax in enumerate(search_axes(geom)))
     grid = np.broadcast_shapes(h.size.shape, w.size.shape, c.size.shape)
@@ -78,7 +81,7 @@ def plan_layer(graph: IntGraph, layer: Layer, target: dict) -> LayerPlan:
     # kernel policy as a tie-break: H_out % 8, even W_out, C_out % 4 (or the full axis)
     misaligned = full(sum((ax.size % m != 0) & (ax.size != n) for ax, m, n in zip((h, w, c), AXIS_MULTIPLE, geom.out_shape)))
     best = None
-    for order in ORDERS:
+    for order in orders:
         moved = {k: full(v) for k, v in traffic(geom, h, w, c, order).items()}
         dma = full(cost.dma_cycles(moved, target))
         cycles = np.where(fits, cost.layer_cycles(compute, dma, n_tiles, double_buffer), np.inf)
@@ -101,9 +104,10 @@ def plan_layer(graph: IntGraph, layer: Layer, target: dict) -> LayerPlan:
                      order)
 
 
-def plan_network(graph: IntGraph, target: dict) -> NetworkPlan:
-    """Tile every layer and place L2; BudgetError if a layer misses L1 (naming the budget the
-    whole network needs, so one retry suffices) or the network misses L2."""
+def plan_network(graph: IntGraph, target: dict, use_l3: bool = True) -> NetworkPlan:
+    """Tile every layer and place L2 (and L3 if L2 does not fit and `use_l3`); BudgetError if a
+    layer misses L1 (naming the budget the whole network needs, so one retry suffices) or the
+    network misses L2 (even with L3)."""
     layers, short = [], []
     for layer in graph.layers:
         try:
@@ -119,7 +123,12 @@ def plan_network(graph: IntGraph, target: dict) -> NetworkPlan:
                           f"{worst.l1_needed}): {worst}")
         err.l1_needed = worst.l1_needed
         raise err
-    l2 = plan_l2(graph, target, layers)
+    for layer, lp in zip(graph.layers, layers):
+        lp.params_bytes = packed_params_bytes(graph, layer)
+    l2 = plan_l2(graph, target, layers, check=not use_l3)
+    l3_buffers: list[L3Buffer] = []
+    if l2.used > l2.capacity:
+        layers, l2, l3_buffers = place_l3(graph, target, layers, lambda layer: plan_layer(graph, layer, target, ("hwc",)))
     cycles = sum(lp.est["cycles"] for lp in layers)
     macs = sum(layer_macs(graph, layer) for layer in graph.layers)
     fps = {name: op["cluster_mhz"] * 1e6 / cycles for name, op in target["op_points"].items()}
@@ -127,7 +136,10 @@ def plan_network(graph: IntGraph, target: dict) -> NetworkPlan:
            "peak_pct": 100.0 * macs / cycles / cost.peak_macs_per_cycle(target),
            "fps": fps[target["op_point"]], "fps_by_op_point": fps}
     return NetworkPlan(target, layers, l2.buffers, l2.capacity, l2.used, l2.lower_bound, est, graph.name,
-                       l2.code_reserve, l2.weights_bytes, l2.arena_bytes, l2.peak_layer, l2.tables_bytes)
+                       l2.code_reserve, l2.weights_bytes, l2.arena_bytes, l2.peak_layer, l2.tables_bytes, l3_buffers,
+                       target["l3"]["hyperram_bytes"] if l3_buffers else 0,
+                       max((b.offset + b.size for b in l3_buffers), default=0),
+                       sum(b.size for b in l3_buffers if b.kind == "params"))
 
 
 def save_plan(plan: NetworkPlan, path: str | Path) -> None:

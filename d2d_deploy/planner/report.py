@@ -1,6 +1,9 @@
 """The deployment report: data first (`build_report` -> JSON-able dict), then renderings:
 text (an embedded-compiler style summary + per-layer table), Markdown, CSV and PNG plots
 (L2 plan over layer-time, estimated cycles per layer). Cycle and fps figures are ESTIMATES.
+A plan that uses L3 (planner/l3.py) adds the "l3" section (used/capacity, image, traffic per
+frame) and per layer the params home, L3 bytes/cycles and whether the copy hides behind compute;
+text and Markdown show the L3 columns only then (the CSV always has them).
 """
 from __future__ import annotations
 
@@ -11,18 +14,22 @@ from pathlib import Path
 from d2d_deploy.atomic import write_bytes_atomic
 from d2d_deploy.ir import IntGraph, layer_macs
 from d2d_deploy.planner import cost
+from d2d_deploy.planner.l2 import weight_arrays
 from d2d_deploy.planner.types import NetworkPlan
 
 REPORT_FORMAT = "d2d_deploy.report"
 UNITS = {"total_macs": "MAC", "weights_bytes": "B", "l1.*": "B", "l2.*": "B", "l2.overhead_pct": "%",
          "est.cycles_per_frame": "cluster cycles", "est.fps": "frames/s", "est.mac_per_cycle": "MAC/cycle",
-         "layers[].macs": "MAC", "layers[].*_bytes": "B", "layers[].est_cycles": "cluster cycles"}
+         "layers[].macs": "MAC", "layers[].*_bytes": "B", "layers[].est_cycles": "cluster cycles",
+         "l3.*_bytes": "B", "l3.*_cycles": "cluster cycles", "layers[].l3_*cycles": "cluster cycles"}
 COLUMNS = [  # (key, header, format)
     ("name", "layer", "{}"), ("op", "op", "{}"), ("in_shape", "in HxWxC", "{}"), ("out_shape", "out HxWxC", "{}"),
     ("macs", "MAC", "{:,}"), ("weights_bytes", "weights B", "{:,}"), ("tile", "tile HxWxC", "{}"),
     ("n_tiles", "tiles", "{:,}"), ("l1_bytes", "L1 B", "{:,}"), ("dma_bytes", "DMA B", "{:,}"),
     ("est_cycles", "est. cycles", "{:,}"), ("est_mac_per_cycle", "MAC/cycle", "{:.2f}"),
 ]
+L3_COLUMNS = [("params_home", "params", "{}"), ("l3_bytes", "L3 B", "{:,}"), ("l3_cycles", "L3 cycles", "{:,}"),
+              ("l3_status", "L3 copy", "{}")]
 
 
 L2_PARTS = (("activation_arena", "activation arena"), ("weights", "int8 weights"), ("kappa_lambda", "kappa/lambda"),
@@ -82,8 +89,13 @@ def build_report(graph: IntGraph, plan: NetworkPlan, source: str | None = None, 
                    "buffers": lp.l1.buffers},
             "dma_bytes": lp.dma_bytes, "est_cycles": lp.est["cycles"], "est_compute_cycles": lp.est["compute_cycles"],
             "est_dma_cycles": lp.est["dma_cycles"], "est_mac_per_cycle": lp.est["mac_per_cycle"],
-            "est_peak_pct": lp.est["peak_pct"],
+            "est_peak_pct": lp.est["peak_pct"], "params_home": lp.params_home, "params_bytes": lp.params_bytes,
+            "l3_bytes": lp.l3_est.get("l3_bytes", 0), "l3_cycles": lp.l3_est.get("l3_cycles", 0),
+            "l3_exposed_cycles": lp.l3_est.get("exposed_cycles", 0), "l3_hidden": lp.l3_est.get("hidden", True),
+            "l3_status": _l3_status(lp), "row_groups": len(lp.row_groups),
         })
+        if lp.params_home == "l3":  # its arrays are not L2 buffers
+            layers[-1]["weights_bytes"] = sum(size for _, size in weight_arrays(graph, layer))
     l1_peak = max(plan.layers, key=lambda lp: lp.l1.total)
     l2 = l2_breakdown(plan, weights_by_kind, image)
     lower_bound = plan.l2_lower_bound + l2["used"] - plan.l2_used  # the same non-arena part as `used`
@@ -112,9 +124,32 @@ def build_report(graph: IntGraph, plan: NetworkPlan, source: str | None = None, 
                 "fps_by_op_point": est["fps_by_op_point"], "mac_per_cycle": est["mac_per_cycle"],
                 "peak_mac_per_cycle": cost.peak_macs_per_cycle(target), "peak_pct": est["peak_pct"],
                 "reference": reference},
+        "l3": _l3_section(plan),
         "layers": layers,
         "units": UNITS,
     }
+
+
+def _l3_status(lp) -> str:
+    if not lp.l3_est:
+        return "-"
+    return "hidden" if lp.l3_est["hidden"] else f"L3-bound +{lp.l3_est['exposed_cycles']:,}"
+
+
+def _l3_section(plan: NetworkPlan) -> dict:
+    """L3 used/capacity, the params image, spilled tensors, stream/stage buffers, traffic per frame."""
+    streamed = [lp for lp in plan.layers if lp.params_home == "l3"]
+    l2_l3 = {b.name: b.size for b in plan.l2_buffers if b.kind in ("l3_stream", "l3_stage")}
+    return {"used": plan.l3_used, "capacity": plan.l3_capacity, "image_bytes": plan.l3_image_bytes,
+            "streamed_layers": [lp.name for lp in streamed],
+            "spilled_tensors": [b.name for b in plan.l3_buffers if b.kind == "activation"],
+            "spilled_bytes": sum(b.size for b in plan.l3_buffers if b.kind == "activation"),
+            "l2_buffers": l2_l3, "buffers": [dict(b.__dict__) for b in plan.l3_buffers],
+            "traffic_bytes_per_frame": sum(lp.l3_est.get("l3_bytes", 0) for lp in plan.layers),
+            "copy_cycles_per_frame": sum(lp.l3_est.get("l3_cycles", 0) for lp in plan.layers),
+            "exposed_cycles_per_frame": sum(lp.l3_est.get("exposed_cycles", 0) for lp in plan.layers),
+            "l3_bound_layers": [lp.name for lp in plan.layers if lp.l3_est and not lp.l3_est["hidden"]],
+            "label": cost.LABEL}
 
 
 def _pct(part: float, whole: float) -> str:
@@ -142,13 +177,24 @@ def summary_lines(data: dict) -> list[tuple[str, str]]:
                f"{l2['lower_bound']:,} B, overhead {l2['overhead_pct']:.1f} %"),
         ("", " + ".join(f"{label} {l2['breakdown'][k]:,} B" for k, label in L2_PARTS) + f" (arena peak layer {l2['peak_layer']})"),
         ("", f"code and runtime: {l2['code_and_runtime_source']}"),
-        ("weights", f"{data['weights_bytes']:,} B ({weights_parts})"),
+        ("weights", f"{data['weights_bytes']:,} B in L2 ({weights_parts})"),
         ("MACs", f"{data['total_macs']:,} MAC"),
         ("est. cycles", f"{est['cycles_per_frame']:,} cycles/frame, {est['mac_per_cycle']:.2f} MAC/cycle "
                         f"({est['peak_pct']:.1f} % of the {est['peak_mac_per_cycle']} MAC/cycle peak) [ESTIMATE]"),
         ("est. fps", f"{est['fps']:,.1f} frames/s @ {t['cluster_mhz']} MHz ({t['op_point']})"
                      + (f"; {fps}" if fps else "") + " [ESTIMATE]"),
     ]
+    l3 = data["l3"]
+    if l3["capacity"]:
+        stream = " + ".join(f"{n} {b:,} B" for n, b in l3["l2_buffers"].items())
+        lines[7:7] = [
+            ("L3", f"{l3['used']:,} B used of {l3['capacity']:,} B HyperRAM ({_pct(l3['used'], l3['capacity'])}): params image "
+                   f"{l3['image_bytes']:,} B ({len(l3['streamed_layers'])} layers streamed) + spilled activations "
+                   f"{l3['spilled_bytes']:,} B ({len(l3['spilled_tensors'])} tensors); in L2: {stream}"),
+            ("", f"L3 traffic {l3['traffic_bytes_per_frame']:,} B/frame, copies {l3['copy_cycles_per_frame']:,} cycles/frame, "
+                 f"{l3['exposed_cycles_per_frame']:,} exposed (L3-bound: {', '.join(l3['l3_bound_layers']) or 'none'}) "
+                 "[ESTIMATE]"),
+        ]
     ref = est["reference"]
     if ref:
         ratio = ref["ratio_paper_over_estimate"]
@@ -159,11 +205,12 @@ def summary_lines(data: dict) -> list[tuple[str, str]]:
 
 
 def _table_cells(data: dict) -> tuple[list[str], list[list[str]]]:
-    headers = [h for _, h, _ in COLUMNS]
+    columns = COLUMNS + (L3_COLUMNS if data["l3"]["capacity"] else [])
+    headers = [h for _, h, _ in columns]
     rows = []
     for layer in data["layers"]:
         row = []
-        for key, _, fmt in COLUMNS:
+        for key, _, fmt in columns:
             value = layer[key]
             row.append(_hwc(value) if key == "tile" else fmt.format(value))
         rows.append(row)
@@ -178,7 +225,7 @@ def render_text(data: dict) -> str:
     out += [f"{k:<{width}} : {v}" if k else f"{'':<{width}}   {v}" for k, v in summary_lines(data)]
     headers, rows = _table_cells(data)
     widths = [max(len(c) for c in col) for col in zip(headers, *rows)]
-    left = {"layer", "op"}
+    left = {"layer", "op", "params", "L3 copy"}
 
     def fmt(cells):
         return "  ".join(c.ljust(w) if h in left else c.rjust(w) for c, w, h in zip(cells, widths, headers))
@@ -193,7 +240,7 @@ def render_markdown(data: dict) -> str:
            "Cycles and frame rates are **ESTIMATES** of the GAP8 cost model, not measurements.", ""]
     out += [f"- **{k}**: {v}" if k else f"  {v}" for k, v in summary_lines(data)]
     headers, rows = _table_cells(data)
-    right = [h not in ("layer", "op") for h in headers]
+    right = [h not in ("layer", "op", "params", "L3 copy") for h in headers]
     out += ["", "| " + " | ".join(headers) + " |", "|" + "|".join("---:" if r else ":---" for r in right) + "|"]
     out += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(out) + "\n"
@@ -202,10 +249,12 @@ def render_markdown(data: dict) -> str:
 def render_csv(data: dict) -> str:
     """One row per layer; units in the header; tile as HxWxC."""
     keys = ["name", "op", "in_shape", "out_shape", "macs", "weights_bytes", "tile", "n_tiles", "order", "l1_bytes",
-            "dma_bytes", "est_cycles", "est_compute_cycles", "est_dma_cycles", "est_mac_per_cycle", "est_peak_pct"]
+            "dma_bytes", "est_cycles", "est_compute_cycles", "est_dma_cycles", "est_mac_per_cycle", "est_peak_pct",
+            "params_home", "params_bytes", "l3_bytes", "l3_cycles", "l3_exposed_cycles", "l3_hidden", "row_groups"]
     units = {"macs": "MAC", "weights_bytes": "B", "l1_bytes": "B", "dma_bytes": "B", "est_cycles": "cycles",
              "est_compute_cycles": "cycles", "est_dma_cycles": "cycles", "est_mac_per_cycle": "MAC/cycle",
-             "est_peak_pct": "%"}
+             "est_peak_pct": "%", "params_bytes": "B", "l3_bytes": "B", "l3_cycles": "cycles",
+             "l3_exposed_cycles": "cycles"}
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow([f"{k} [{units[k]}]" if k in units else k for k in keys])
@@ -227,7 +276,8 @@ def write_plots(data: dict, plan: NetworkPlan, out_dir: str | Path) -> list[Path
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     names = [lp["name"] for lp in data["layers"]]
-    colors = {"input": "tab:orange", "activation": "tab:blue", "weights": "tab:gray"}
+    colors = {"input": "tab:orange", "activation": "tab:blue", "weights": "tab:gray", "l3_stream": "tab:green",
+              "l3_stage": "tab:purple"}
     fig, ax = plt.subplots(figsize=(9, 5))
     for buf in plan.l2_buffers:
         x0, x1 = buf.first, buf.last + 1
@@ -244,7 +294,8 @@ def write_plots(data: dict, plan: NetworkPlan, out_dir: str | Path) -> list[Path
     ax.set_ylabel("L2 offset [KiB]")
     ax.set_title(f"L2 plan: arena {plan.l2_arena_bytes:,} B + weights {plan.l2_weights_bytes:,} B "
                  f"(+ code reserve {plan.l2_code_reserve:,} B)")
-    ax.legend(handles=[Rectangle((0, 0), 1, 1, facecolor=c) for c in colors.values()], labels=list(colors), fontsize=8)
+    kinds = [k for k in colors if any(b.kind == k for b in plan.l2_buffers)]
+    ax.legend(handles=[Rectangle((0, 0), 1, 1, facecolor=colors[k]) for k in kinds], labels=kinds, fontsize=8)
     fig.tight_layout()
     paths = [out_dir / "l2_plan.png", out_dir / "est_cycles.png"]
     _save(fig, paths[0])

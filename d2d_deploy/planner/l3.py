@@ -1,0 +1,188 @@
+"""L3 placement: what moves to the HyperRAM when the static L2 plan does not fit (issue 12).
+
+Called by plan.py only when the L2 plan without L3 is over the target's L2 (rule zero: a network
+that fits keeps exactly its plan). The plan fields are documented in planner/types.py.
+1. Streamed params. Layers' packed params (l2.weight_arrays, each padded to 4 B) move to L3,
+   largest first, until the L2 plan fits. The streamed layers, in execution order, alternate
+   between two L2 stream slots (l3_stream.0/.1, whole-frame arena buffers, each as large as its
+   largest user): the k-th streamed layer uses slot k % 2 and its copy is issued right after the
+   previous user of that slot (the (k-2)-th) has run, i.e. before the layer following it (layer 0
+   for the first two), so it overlaps the compute of every layer in between; no layer in that
+   window reads the slot and the slot's copies never overlap.
+2. Activation spill, only if every layer with params is streamed and L2 still does not fit:
+   activation tensors (not the camera frames, not network outputs), largest first, move to L3
+   until it fits. Every layer that writes or reads one is re-tiled in "hwc" order (H outermost)
+   so its tiles form row groups: one group per tile row of the output, its input rows the union
+   of the group's input tiles (halo rows included; overlapping rows are loaded again). Each
+   spilled tensor gets two stage buffers (stage.<T>.0/.1) of the largest row range any group
+   moves, live from its first to its last user. A tensor whose stages would not be smaller than
+   the tensor itself is not spilled.
+3. The L3 plan: the params image (streamed layers in layer order), then the spilled tensors, all
+   4-byte aligned; over the target's l3.hyperram_bytes is a BudgetError, and so is an L2 plan that
+   still does not fit with everything streamed and spilled (naming the peak layer and the largest
+   params).
+Then l3_cost.py adds the copies' exposed cycles to the estimate.
+"""
+from __future__ import annotations
+
+from d2d_deploy.errors import BudgetError
+from d2d_deploy.ir import IntGraph, layer_macs
+from d2d_deploy.planner.l2 import L2Plan, _align, lifetimes, over_budget_message, plan_l2, weight_arrays
+from d2d_deploy.planner.l3_cost import apply_l3_costs
+from d2d_deploy.planner.types import L2Buffer, L3Buffer, LayerPlan
+
+PARAM_ALIGN = 4  # every params array padded to 4 B (L3_CONTRACT.md)
+N_SLOTS = 2
+
+
+def packed_params_bytes(graph: IntGraph, layer) -> int:
+    """Bytes of a layer's params packed for one copy: its arrays in order, each padded to 4 B."""
+    return sum(_align(size, PARAM_ALIGN) for _, size in weight_arrays(graph, layer))
+
+
+def stream_schedule(streamed: list[int]) -> dict[int, tuple[int, int]]:
+    """Layer index -> (stream slot, index of the layer before which its copy is issued)."""
+    order = sorted(streamed)
+    return {k: (i % N_SLOTS, order[i - N_SLOTS] + 1 if i >= N_SLOTS else 0) for i, k in enumerate(order)}
+
+
+def row_groups(lp: LayerPlan) -> list[dict]:
+    """One group per output tile row, in execution order; requires H-outermost ("hwc") tiles."""
+    groups: list[dict] = []
+    for t, tile in enumerate(lp.tiles):
+        if groups and tuple(groups[-1]["out_h"]) == tile.out_h:
+            g = groups[-1]
+            g["in_h"] = [min(g["in_h"][0], tile.in_h[0]), max(g["in_h"][1], tile.in_h[1])]
+            g["tiles"][1] = t + 1
+        else:
+            if any(tuple(g["out_h"]) == tile.out_h for g in groups):
+                raise AssertionError(f"layer '{lp.name}': tiles of output rows {tile.out_h} are not contiguous")
+            groups.append({"out_h": list(tile.out_h), "in_h": list(tile.in_h), "tiles": [t, t + 1]})
+    return groups
+
+
+def _row_bytes(graph: IntGraph, tensor: str) -> int:
+    info = graph.tensor(tensor)
+    return info.nbytes // info.shape[0]
+
+
+def group_traffic(graph: IntGraph, layer, groups: list[dict], spilled: set[str]) -> list[int]:
+    """Bytes of each L3 copy of a layer's row groups, in order: per group its L3-resident inputs'
+    rows [a, b), then its output rows [r0, r1) if the output is L3-resident."""
+    copies = []
+    for g in groups:
+        copies += [(g["in_h"][1] - g["in_h"][0]) * _row_bytes(graph, name) for name in layer.inputs if name in spilled]
+        if layer.output in spilled:
+            copies.append((g["out_h"][1] - g["out_h"][0]) * _row_bytes(graph, layer.output))
+    return copies
+
+
+def _users(graph: IntGraph, tensor: str) -> list[int]:
+    return [i for i, layer in enumerate(graph.layers) if layer.output == tensor or tensor in layer.inputs]
+
+
+def _stage_bytes(graph: IntGraph, tensor: str, layers: list[LayerPlan]) -> int:
+    """Bytes of one stage buffer of a spilled tensor: the largest row range any group moves."""
+    rows = 0
+    for i in _users(graph, tensor):
+        layer = graph.layers[i]
+        for g in row_groups(layers[i]):
+            if layer.output == tensor:
+                rows = max(rows, g["out_h"][1] - g["out_h"][0])
+            if tensor in layer.inputs:
+                rows = max(rows, g["in_h"][1] - g["in_h"][0])
+    return rows * _row_bytes(graph, tensor)
+
+
+class _Placement:
+    """The L3 decisions so far and the L2 plan they give."""
+
+    def __init__(self, graph: IntGraph, target: dict, layers: list[LayerPlan]):
+        self.graph, self.target, self.layers = graph, target, layers
+        self.params = [packed_params_bytes(graph, layer) for layer in graph.layers]
+        self.streamed: list[int] = []
+        self.spilled: list[str] = []
+
+    def extra_buffers(self) -> list[L2Buffer]:
+        n = len(self.graph.layers)
+        slots = [0] * N_SLOTS
+        for k, (slot, _) in stream_schedule(self.streamed).items():
+            slots[slot] = max(slots[slot], self.params[k])
+        extra = [L2Buffer(f"l3_stream.{s}", "l3_stream", 0, size, -1, n - 1) for s, size in enumerate(slots) if size]
+        for tensor in self.spilled:
+            users = _users(self.graph, tensor)
+            size = _stage_bytes(self.graph, tensor, self.layers)
+            extra += [L2Buffer(f"stage.{tensor}.{s}", "l3_stage", 0, size, min(users), max(users)) for s in range(2)]
+        return extra
+
+    def l2(self) -> L2Plan:
+        names = frozenset(self.graph.layers[k].name for k in self.streamed)
+        return plan_l2(self.graph, self.target, self.layers, names, frozenset(self.spilled), tuple(self.extra_buffers()),
+                       check=False)
+
+
+def _spill_candidates(graph: IntGraph) -> list[str]:
+    outputs = set(graph.outputs)
+    spans = lifetimes(graph)
+    names = [name for name in spans if name not in outputs]
+    return sorted(names, key=lambda name: (-graph.tensor(name).nbytes, spans[name][0]))
+
+
+def place_l3(graph: IntGraph, target: dict, layers: list[LayerPlan], replan_hwc) -> tuple[list[LayerPlan], L2Plan, list[L3Buffer]]:
+    """Stream params, then spill activations, until the L2 plan fits (see the module docstring).
+
+    replan_hwc(layer) -> LayerPlan: the layer's best tiling in "hwc" order (for row groups).
+    Returns the layer plans (with the L3 fields filled and the L3 cost applied), the L2 plan and
+    the L3 buffers."""
+    place = _Placement(graph, target, list(layers))
+    capacity = target["l2"]["total_bytes"]
+    l2 = place.l2()
+    for k in sorted((k for k, b in enumerate(place.params) if b), key=lambda k: (-place.params[k], k)):
+        if l2.used <= capacity:
+            break
+        place.streamed.append(k)
+        l2 = place.l2()
+    if l2.used > capacity:
+        for tensor in _spill_candidates(graph):
+            trial = list(place.layers)
+            for i in _users(graph, tensor):
+                if trial[i].order != "hwc":
+                    trial[i] = replan_hwc(graph.layers[i])
+            if 2 * _stage_bytes(graph, tensor, trial) >= graph.tensor(tensor).nbytes:
+                continue
+            place.layers = trial
+            place.spilled.append(tensor)
+            l2 = place.l2()
+            if l2.used <= capacity:
+                break
+    if l2.used > capacity:
+        biggest = max(range(len(place.params)), key=place.params.__getitem__)
+        raise BudgetError(
+            f"{over_budget_message(l2, 'arena incl. L3 stream slots and stage buffers')}, with the params of "
+            f"{len(place.streamed)} layers streamed from L3 (largest: layer '{graph.layers[biggest].name}', "
+            f"{place.params[biggest]:,} B in one stream slot) and {len(place.spilled)} activation tensors in L3")
+    out, l3_buffers, offset = [], [], 0
+    schedule = stream_schedule(place.streamed)
+    spilled = set(place.spilled)
+    traffic: dict[int, list[int]] = {}
+    for i, (layer, lp) in enumerate(zip(graph.layers, place.layers)):
+        fields = {"params_bytes": place.params[i]}
+        if i in schedule:
+            slot, issue = schedule[i]
+            fields.update(params_home="l3", params_l3_offset=offset, params_slot=slot, params_issue_before=issue)
+            l3_buffers.append(L3Buffer(f"{layer.name}.params", "params", offset, place.params[i]))
+            offset += place.params[i]
+        if layer.output in spilled or spilled.intersection(layer.inputs):
+            fields["row_groups"] = row_groups(lp)
+            traffic[i] = group_traffic(graph, layer, fields["row_groups"], spilled)
+        out.append(LayerPlan(**{**lp.__dict__, **fields}))
+    for tensor in place.spilled:
+        l3_buffers.append(L3Buffer(tensor, "activation", offset, graph.tensor(tensor).nbytes))
+        offset = _align(offset + graph.tensor(tensor).nbytes, PARAM_ALIGN)
+    hyperram = target["l3"]["hyperram_bytes"]
+    if offset > hyperram:
+        raise BudgetError(f"network needs {offset:,} B of L3 (params image "
+                          f"{sum(b.size for b in l3_buffers if b.kind == 'params'):,} B + spilled activations); "
+                          f"HyperRAM capacity {hyperram:,} B, {offset - hyperram:,} B over")
+    apply_l3_costs(out, traffic, target, [layer_macs(graph, layer) for layer in graph.layers])
+    return out, l2, l3_buffers
