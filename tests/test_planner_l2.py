@@ -80,7 +80,7 @@ def test_fcnn_l2_plan_and_overflow_error():
     assert_no_overlap(plan.l2_buffers)
     capacity = 300 * 1024
     with pytest.raises(BudgetError) as err:
-        plan_network(graph, load_target("gap8", {"l2": "300KiB"}))
+        plan_network(graph, load_target("gap8", {"l2": "300KiB"}), use_l3=False)  # the L2-only message
     msg = str(err.value)
     assert "layer 'conv2'" in msg and f"{plan.l2_used - capacity:,} B over" in msg and "307,200 B" in msg
 

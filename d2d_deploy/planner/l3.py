@@ -11,8 +11,9 @@ that fits keeps exactly its plan). The plan fields are documented in planner/typ
    window reads the slot and the slot's copies never overlap.
 2. Activation spill, only if every layer with params is streamed and L2 still does not fit:
    activation tensors (not the camera frames, not network outputs), largest first, move to L3
-   until it fits. Every layer that writes or reads one is re-tiled in "hwc" order (H outermost)
-   so its tiles form row groups: one group per tile row of the output, its input rows the union
+   until it fits. Every layer that writes or reads one is re-tiled in "hwc" order (H outermost),
+   with tiles of at most 32, 16, ..., 1 output rows (the tallest that lets L2 fit, else the one
+   that needs least L2), so its tiles form row groups: one group per tile row of the output, its input rows the union
    of the group's input tiles (halo rows included; overlapping rows are loaded again). Each
    spilled tensor gets two stage buffers (stage.<T>.0/.1) of the largest row range any group
    moves, live from its first to its last user. A tensor whose stages would not be smaller than
@@ -33,6 +34,7 @@ from d2d_deploy.planner.types import L2Buffer, L3Buffer, LayerPlan
 
 PARAM_ALIGN = 4  # every params array padded to 4 B (L3_CONTRACT.md)
 N_SLOTS = 2
+ROW_CAPS = (None, 32, 16, 8, 4, 2, 1)  # output rows per tile (= per row group) tried for a spilled tensor's users
 
 
 def packed_params_bytes(graph: IntGraph, layer) -> int:
@@ -131,7 +133,8 @@ def _spill_candidates(graph: IntGraph) -> list[str]:
 def place_l3(graph: IntGraph, target: dict, layers: list[LayerPlan], replan_hwc) -> tuple[list[LayerPlan], L2Plan, list[L3Buffer]]:
     """Stream params, then spill activations, until the L2 plan fits (see the module docstring).
 
-    replan_hwc(layer) -> LayerPlan: the layer's best tiling in "hwc" order (for row groups).
+    replan_hwc(layer, max_rows) -> LayerPlan: the layer's best tiling in "hwc" order with tiles of
+    at most max_rows output rows (None: any), for row groups.
     Returns the layer plans (with the L3 fields filled and the L3 cost applied), the L2 plan and
     the L3 buffers."""
     place = _Placement(graph, target, list(layers))
@@ -144,13 +147,27 @@ def place_l3(graph: IntGraph, target: dict, layers: list[LayerPlan], replan_hwc)
         l2 = place.l2()
     if l2.used > capacity:
         for tensor in _spill_candidates(graph):
-            trial = list(place.layers)
-            for i in _users(graph, tensor):
-                if trial[i].order != "hwc":
-                    trial[i] = replan_hwc(graph.layers[i])
-            if 2 * _stage_bytes(graph, tensor, trial) >= graph.tensor(tensor).nbytes:
+            best = None
+            for rows in ROW_CAPS:  # tallest row groups first (fewer copies); keep the first that fits
+                trial = list(place.layers)
+                try:
+                    for i in _users(graph, tensor):
+                        trial[i] = replan_hwc(graph.layers[i], rows)
+                except BudgetError:  # no tiling that short fits L1
+                    continue
+                if 2 * _stage_bytes(graph, tensor, trial) >= graph.tensor(tensor).nbytes:
+                    continue
+                layers_before = place.layers
+                place.layers, place.spilled = trial, place.spilled + [tensor]
+                used = place.l2().used
+                place.layers, place.spilled = layers_before, place.spilled[:-1]
+                if best is None or used < best[0]:
+                    best = (used, trial)
+                if used <= capacity:
+                    break
+            if best is None:
                 continue
-            place.layers = trial
+            place.layers = best[1]
             place.spilled.append(tensor)
             l2 = place.l2()
             if l2.used <= capacity:

@@ -58,8 +58,10 @@ def _too_big(layer: Layer, sizes: tuple, terms: dict, buffers, scratch_c, l1_tot
     return err
 
 
-def plan_layer(graph: IntGraph, layer: Layer, target: dict, orders: tuple[str, ...] = ORDERS) -> LayerPlan:
-    """The fastest tiling of one layer that fits the target's L1 tile budget (loop orders `orders`)."""
+def plan_layer(graph: IntGraph, layer: Layer, target: dict, orders: tuple[str, ...] = ORDERS,
+               max_rows: int | None = None) -> LayerPlan:
+    """The fastest tiling of one layer that fits the target's L1 tile budget (loop orders `orders`;
+    tiles of at most `max_rows` output rows if given: the L3 step's row groups)."""
     geom = layer_geometry(graph, layer)
     h, w, c = (_on_axis(ax, axis) for axis, ax in enumerate(search_axes(geom)))
     grid = np.broadcast_shapes(h.size.shape, w.size.shape, c.size.shape)
@@ -75,6 +77,8 @@ def plan_layer(graph: IntGraph, layer: Layer, target: dict, orders: tuple[str, .
     scratch_c = full(np.array([scratch(geom, int(tc), cores) for tc in c.size.ravel()]).reshape(c.size.shape))
     l1_total = buffers * sum(terms.values()) + scratch_c
     fits = l1_total <= budget
+    if max_rows is not None:
+        fits = fits & (full(h.size) <= max_rows)
     if not fits.any():
         raise _too_big(layer, (h.size, w.size, c.size), terms, buffers, scratch_c, l1_total, budget)
     compute = full(cost.compute_total(geom, h, w, c, cores))
@@ -128,7 +132,7 @@ def plan_network(graph: IntGraph, target: dict, use_l3: bool = True) -> NetworkP
     l2 = plan_l2(graph, target, layers, check=not use_l3)
     l3_buffers: list[L3Buffer] = []
     if l2.used > l2.capacity:
-        layers, l2, l3_buffers = place_l3(graph, target, layers, lambda layer: plan_layer(graph, layer, target, ("hwc",)))
+        layers, l2, l3_buffers = place_l3(graph, target, layers, lambda layer, rows: plan_layer(graph, layer, target, ("hwc",), rows))
     cycles = sum(lp.est["cycles"] for lp in layers)
     macs = sum(layer_macs(graph, layer) for layer in graph.layers)
     fps = {name: op["cluster_mhz"] * 1e6 / cycles for name, op in target["op_points"].items()}

@@ -1,0 +1,239 @@
+"""The L3 step of the planner (planner/l3.py, l3_cost.py; issue 12, L3_CONTRACT.md).
+
+Rule zero (a fitting network's plan is exactly the plan without the L3 step), stream-slot
+prefetch invariants checked on every pair of layers, forced L2 budgets, activation spill row
+groups against halos derived here from the conv arithmetic, the fits-nowhere error, the L3
+copy estimate against a hand-derived timeline, and the plan.json round trip. Expected sizes
+come from the shapes (layer.weight / kappa arrays), not from the planner's helpers.
+"""
+import pytest
+
+from d2d_deploy.errors import BudgetError
+from d2d_deploy.planner.plan import load_plan, plan_network, save_plan
+from d2d_deploy.targets import load_target
+from planner_graphs import GraphBuilder, fcnn_graph, residual_graph, single_layer_graphs
+from random_graphs import KINDS, random_graph
+
+RESERVE = 65536  # gap8.json l2.code_reserve_bytes
+BW, SETUP = 0.5, 400  # gap8.json l3.l3_l2_bytes_per_cycle, l3.transfer_setup_cycles
+
+
+def frontnet_graph():
+    """The shapes of d2d_drone.models.frontnet (Frontnet baseline, 96x160): 307,264 B of params."""
+    g = GraphBuilder("frontnet", (96, 160, 1))
+    x = g.conv("stem.0", "input", 32, k=5, s=2)
+    x = g.pool("stem.3", x, "maxpool", 2, 2)
+    for block, (cout, stride) in {"block1": (32, 2), "block2": (64, 2), "block3": (128, 2)}.items():
+        x = g.conv(f"{block}.0.0", x, cout, s=stride)
+        x = g.conv(f"{block}.1.0", x, cout)
+    g.linear("fc", x, 4)
+    return g.build()
+
+
+def expected_params(layer) -> int:
+    """Packed params of a layer, from its arrays: each padded to 4 B."""
+    def pad(n):
+        return -(-n // 4) * 4
+    arrays = [layer.weight, layer.kappa, layer.lambda_, getattr(layer, "kappa2", None), getattr(layer, "lut", None)]
+    return sum(pad(a.nbytes) for a in arrays if a is not None)
+
+
+def fitting_graphs():
+    graphs = {"fcnn": fcnn_graph(), "residual": residual_graph()}
+    graphs.update({name: g for name, (g, _) in single_layer_graphs().items()})
+    graphs.update({f"random.{kind}": random_graph(kind, 0) for kind in KINDS})
+    return graphs
+
+
+@pytest.mark.parametrize("name", sorted(fitting_graphs()))
+def test_rule_zero_fitting_plans_unchanged(name):
+    graph = fitting_graphs()[name]
+    target = load_target("gap8", {})
+    with_l3, without = plan_network(graph, target), plan_network(graph, target, use_l3=False)
+    assert with_l3.to_dict() == without.to_dict()  # every field, every layer
+    assert with_l3.l3_buffers == [] and (with_l3.l3_capacity, with_l3.l3_used, with_l3.l3_image_bytes) == (0, 0, 0)
+    assert not any(b.kind.startswith("l3") for b in with_l3.l2_buffers)
+    for layer, lp in zip(graph.layers, with_l3.layers):
+        assert (lp.params_home, lp.params_l3_offset, lp.params_slot, lp.params_issue_before) == ("l2", -1, -1, -1)
+        assert lp.row_groups == [] and lp.l3_est == {}
+        assert lp.params_bytes == expected_params(layer)
+
+
+def assert_stream_invariants(graph, plan):
+    """Every pair of layers: no stream slot is read by a layer between another layer's issue and
+    its wait, no two copies into one slot are in flight together; slot sizes, L3 image layout."""
+    layers = plan.layers
+    n = len(layers)
+    slots = {b.name: b for b in plan.l2_buffers if b.kind == "l3_stream"}
+    weights = {b.name.rsplit(".", 1)[0] for b in plan.l2_buffers if b.kind == "weights"}
+    offset = 0
+    for k, lp in enumerate(layers):
+        if lp.params_home == "l2":
+            assert lp.params_slot == -1 and lp.params_issue_before == -1 and lp.params_l3_offset == -1
+            assert lp.params_bytes == 0 or lp.name in weights
+            continue
+        assert lp.name not in weights  # no resident copy
+        assert lp.params_bytes == expected_params(graph.layers[k])
+        assert lp.params_l3_offset == offset  # image packed in layer order
+        offset += lp.params_bytes
+        assert 0 <= lp.params_issue_before <= k and lp.params_slot in (0, 1)
+        assert slots[f"l3_stream.{lp.params_slot}"].size >= lp.params_bytes
+        assert (slots[f"l3_stream.{lp.params_slot}"].first, slots[f"l3_stream.{lp.params_slot}"].last) == (-1, n - 1)
+        for m, other in enumerate(layers):
+            if m == k or other.params_home != "l3" or other.params_slot != lp.params_slot:
+                continue
+            assert not lp.params_issue_before <= m < k, (lp.name, other.name)  # the slot is not read in between
+            # windows [issue, own index] of one slot's copies are disjoint
+            assert other.params_issue_before > k or m < lp.params_issue_before, (lp.name, other.name)
+    assert plan.l3_image_bytes == offset
+    l3 = sorted(plan.l3_buffers, key=lambda b: b.offset)
+    for a, b in zip(l3, l3[1:]):
+        assert a.offset + a.size <= b.offset
+    assert plan.l3_used == (l3[-1].offset + l3[-1].size if l3 else 0) <= load_target("gap8", {})["l3"]["hyperram_bytes"]
+
+
+def assert_l2_sound(plan):
+    for i, a in enumerate(plan.l2_buffers):
+        for b in plan.l2_buffers[i + 1:]:
+            if a.first <= b.last and b.first <= a.last:
+                assert a.offset + a.size <= b.offset or b.offset + b.size <= a.offset, (a, b)
+    assert plan.l2_used <= plan.l2_capacity
+    arena_end = max(b.offset + b.size for b in plan.l2_buffers if b.kind != "weights")
+    assert arena_end <= plan.l2_arena_bytes
+    resident = sum(-(-b.size // 4) * 4 for b in plan.l2_buffers if b.kind == "weights")
+    assert plan.l2_used == RESERVE + plan.l2_arena_bytes + resident + plan.l2_tables_bytes
+
+
+def test_frontnet_streams_params_and_fits():
+    graph = frontnet_graph()
+    target = load_target("gap8", {})
+    with pytest.raises(BudgetError):
+        plan_network(graph, target, use_l3=False)
+    plan = plan_network(graph, target)
+    assert_l2_sound(plan)
+    assert_stream_invariants(graph, plan)
+    streamed = [lp.name for lp in plan.layers if lp.params_home == "l3"]
+    # 35,976 B over: the two largest (148,480 + 74,752 B) only move into equal slots; the third
+    # (block2.1.0, 36,864 + 512 B) is the first that frees bytes, and is enough
+    assert streamed == ["block2.1.0", "block3.0.0", "block3.1.0"]
+    assert plan.l3_image_bytes == 37376 + 74752 + 148480
+    assert not any(lp.row_groups for lp in plan.layers)
+    assert plan.est["cycles_per_frame"] == sum(lp.est["cycles"] for lp in plan.layers)
+    assert plan.est["cycles_per_frame"] <= 2_500_000  # the issue's goal (ESTIMATE)
+
+
+def test_l3_copy_estimate_hand_timeline():
+    """Frontnet: block2.1.0 (slot 0) and block3.0.0 (slot 1) are issued before layer 0, block3.1.0
+    (slot 0 again) after block2.1.0 has run, i.e. before block3.0.0 (index 6); the bus is idle by
+    then, so block3.1.0 waits copy - block3.0.0's compute; the first two are hidden."""
+    graph = frontnet_graph()
+    plan = plan_network(graph, load_target("gap8", {}))
+    base = plan_network(graph, load_target("gap8", {"l2": "1MiB"}))  # no L3: the compute estimates
+    by = {lp.name: lp for lp in plan.layers}
+    assert [(by[n].params_slot, by[n].params_issue_before) for n in ("block2.1.0", "block3.0.0", "block3.1.0")] == \
+        [(0, 0), (1, 0), (0, 6)]
+    copies = {n: SETUP + by[n].params_bytes / BW for n in ("block2.1.0", "block3.0.0", "block3.1.0")}
+    start6 = sum(lp.est["cycles"] for lp in base.layers[:6])
+    assert copies["block2.1.0"] + copies["block3.0.0"] < start6  # bus idle when block3.1.0 is issued
+    exposed = copies["block3.1.0"] - base.layers[6].est["cycles"]
+    assert by["block3.1.0"].l3_est["exposed_cycles"] == round(exposed) and not by["block3.1.0"].l3_est["hidden"]
+    assert by["block3.1.0"].est["cycles"] == base.layers[7].est["cycles"] + round(exposed)
+    for n in ("block2.1.0", "block3.0.0"):
+        assert by[n].l3_est["hidden"] and by[n].l3_est["exposed_cycles"] == 0
+        assert by[n].l3_est["l3_cycles"] == round(copies[n]) and by[n].l3_est["l3_bytes"] == by[n].params_bytes
+    assert plan.est["cycles_per_frame"] == base.est["cycles_per_frame"] + round(exposed)
+
+
+@pytest.mark.parametrize("l2", ["512KiB", "480KiB", "460KiB", "440KiB"])
+def test_forced_l2_budgets_frontnet(l2):
+    graph = frontnet_graph()
+    plan = plan_network(graph, load_target("gap8", {"l2": l2}))
+    assert plan.l2_capacity == int(l2[:-3]) * 1024
+    assert_l2_sound(plan)
+    assert_stream_invariants(graph, plan)
+    for lp in plan.layers:
+        if lp.row_groups:
+            assert_row_groups(graph, plan, graph.layers[[x.name for x in plan.layers].index(lp.name)], lp)
+
+
+def expected_in_rows(layer, graph, r0, r1):
+    """Input rows [a, b) that output rows [r0, r1) read: the window arithmetic, clipped."""
+    h_in = graph.in_shape(layer)[0]
+    if layer.op in ("linear", "decode"):
+        return 0, h_in
+    if layer.op == "add":
+        return r0, r1
+    (kh, _), (sh, _), top = layer.kernel, layer.stride, layer.pad[0]
+    return max(0, r0 * sh - top), min(h_in, (r1 - 1) * sh - top + kh)
+
+
+def assert_row_groups(graph, plan, layer, lp):
+    groups = lp.row_groups
+    assert [g["tiles"][0] for g in groups[1:]] == [g["tiles"][1] for g in groups[:-1]]  # contiguous, in order
+    assert groups[0]["tiles"][0] == 0 and groups[-1]["tiles"][1] == len(lp.tiles)
+    assert [g["out_h"][0] for g in groups[1:]] == [g["out_h"][1] for g in groups[:-1]]  # rows cover the output once
+    assert groups[0]["out_h"][0] == 0 and groups[-1]["out_h"][1] == graph.out_shape(layer)[0]
+    stages = {b.name: b for b in plan.l2_buffers if b.kind == "l3_stage"}
+    spilled = {b.name for b in plan.l3_buffers if b.kind == "activation"}
+    for g in groups:
+        tiles = lp.tiles[g["tiles"][0]:g["tiles"][1]]
+        assert all(list(t.out_h) == g["out_h"] for t in tiles)
+        assert tuple(g["in_h"]) == expected_in_rows(layer, graph, *g["out_h"])  # halo rows included
+        for name in layer.inputs:
+            if name in spilled:
+                row = graph.tensor(name).nbytes // graph.tensor(name).shape[0]
+                assert stages[f"stage.{name}.0"].size >= (g["in_h"][1] - g["in_h"][0]) * row
+        if layer.output in spilled:
+            row = graph.tensor(layer.output).nbytes // graph.tensor(layer.output).shape[0]
+            assert stages[f"stage.{layer.output}.1"].size >= (g["out_h"][1] - g["out_h"][0]) * row
+
+
+def test_activation_spill_fcnn_300k():
+    """FCNN at 300 KiB: its params are tiny, so after streaming them all the largest activation
+    (conv1's 160x160x8 output) spills to L3; conv1 and conv2 run in row groups."""
+    graph = fcnn_graph()
+    plan = plan_network(graph, load_target("gap8", {"l2": "300KiB"}))
+    assert_l2_sound(plan)
+    assert_stream_invariants(graph, plan)
+    spilled = [b.name for b in plan.l3_buffers if b.kind == "activation"]
+    assert spilled == ["conv1"]
+    assert "conv1" not in {b.name for b in plan.l2_buffers}  # no arena buffer
+    l3 = {b.name: b for b in plan.l3_buffers}
+    assert l3["conv1"].size == 160 * 160 * 8 and l3["conv1"].offset >= plan.l3_image_bytes
+    users = [i for i, layer in enumerate(graph.layers) if layer.output == "conv1" or "conv1" in layer.inputs]
+    assert users == [0, 1]
+    for i, (layer, lp) in enumerate(zip(graph.layers, plan.layers)):
+        assert bool(lp.row_groups) == (i in users)
+        if lp.row_groups:
+            assert lp.order == "hwc"
+            assert_row_groups(graph, plan, layer, lp)
+            assert lp.l3_est["l3_bytes"] >= graph.tensor("conv1").nbytes  # every row moved at least once
+    stage = {b.name: b for b in plan.l2_buffers if b.kind == "l3_stage"}
+    assert stage["stage.conv1.0"].size == stage["stage.conv1.1"].size
+    assert (stage["stage.conv1.0"].first, stage["stage.conv1.0"].last) == (0, 1)
+
+
+def test_fits_nowhere_errors():
+    graph = fcnn_graph()
+    # the code reserve and the two 160x160 camera frames (never spilled) alone exceed 110 KiB
+    assert RESERVE + 2 * 160 * 160 > 110 * 1024
+    with pytest.raises(BudgetError) as err:
+        plan_network(graph, load_target("gap8", {"l2": "110KiB"}))
+    msg = str(err.value)
+    assert "\n" not in msg and "capacity 112,640 B" in msg and "peak at layer '" in msg
+    # a layer whose params alone exceed what a stream slot can get
+    g = GraphBuilder("huge_fc", (8, 8, 16))
+    g.linear("fc", "input", 600)  # 600 x 1,024 B of weights
+    with pytest.raises(BudgetError) as err:
+        plan_network(g.build(), load_target("gap8", {}))
+    msg = str(err.value)
+    assert "layer 'fc'" in msg and f"{600 * 1024 + 2 * 4 * 600:,} B in one stream slot" in msg
+
+
+def test_plan_json_round_trip_with_l3(tmp_path):
+    graph = fcnn_graph()
+    plan = plan_network(graph, load_target("gap8", {"l2": "300KiB"}))
+    save_plan(plan, tmp_path / "plan.json")
+    back = load_plan(tmp_path / "plan.json")
+    assert back.to_dict() == plan.to_dict()
+    assert back.l3_buffers == plan.l3_buffers and back.layers[0].row_groups == plan.layers[0].row_groups
