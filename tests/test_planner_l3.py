@@ -6,13 +6,18 @@ groups against halos derived here from the conv arithmetic, the fits-nowhere err
 copy estimate against a hand-derived timeline, and the plan.json round trip. Expected sizes
 come from the shapes (layer.weight / kappa arrays), not from the planner's helpers.
 """
+import csv
+import io
+import json
+
 import pytest
 
 from d2d_deploy.errors import BudgetError
 from d2d_deploy.planner.plan import load_plan, plan_network, save_plan
 from d2d_deploy.targets import load_target
 from planner_graphs import GraphBuilder, fcnn_graph, residual_graph, single_layer_graphs
-from random_graphs import KINDS, random_graph
+from random_graphs import KINDS, fcnn_like_graph, random_graph
+from test_planner_target import run_cli
 
 RESERVE = 65536  # gap8.json l2.code_reserve_bytes
 BW, SETUP = 0.5, 400  # gap8.json l3.l3_l2_bytes_per_cycle, l3.transfer_setup_cycles
@@ -123,28 +128,38 @@ def test_frontnet_streams_params_and_fits():
 
 
 def test_l3_copy_estimate_hand_timeline():
-    """Frontnet: block2.1.0 (slot 0) and block3.0.0 (slot 1) are issued before layer 0, block3.1.0
-    (slot 0 again) after block2.1.0 has run, i.e. before block3.0.0 (index 6); the bus is idle by
-    then, so block3.1.0 waits copy - block3.0.0's compute; the first two are hidden."""
+    """Frontnet streams a = block2.1.0 (index 5), b = block3.0.0 (6), c = block3.1.0 (7); a copy is
+    issued right after the previous user of its slot has run (before layer 0 for the first), and
+    the bus is idle long before layer 5, so, with a in slot 0 (the slots are interchangeable):
+      a0 b0 c0: b and c issued right before themselves -> exposed copy_b + copy_c
+      a0 b0 c1: b exposed (issued before 6), c issued before 0 -> copy_b
+      a0 b1 c0: c issued after a ran (before 6): copy_c - compute(6)
+      a0 b1 c1: c issued before 7 -> copy_c
+    all four fit L2 (each frees >= a's 37,376 B); the planner must take the least exposed."""
     graph = frontnet_graph()
     plan = plan_network(graph, load_target("gap8", {}))
     base = plan_network(graph, load_target("gap8", {"l2": "1MiB"}))  # no L3: the compute estimates
     by = {lp.name: lp for lp in plan.layers}
-    assert [(by[n].params_slot, by[n].params_issue_before) for n in ("block2.1.0", "block3.0.0", "block3.1.0")] == \
-        [(0, 0), (1, 0), (0, 6)]
-    copies = {n: SETUP + by[n].params_bytes / BW for n in ("block2.1.0", "block3.0.0", "block3.1.0")}
-    start6 = sum(lp.est["cycles"] for lp in base.layers[:6])
-    assert copies["block2.1.0"] + copies["block3.0.0"] < start6  # bus idle when block3.1.0 is issued
-    exposed = copies["block3.1.0"] - base.layers[6].est["cycles"]
-    assert by["block3.1.0"].l3_est["exposed_cycles"] == round(exposed) and not by["block3.1.0"].l3_est["hidden"]
-    assert by["block3.1.0"].est["cycles"] == base.layers[7].est["cycles"] + round(exposed)
-    for n in ("block2.1.0", "block3.0.0"):
-        assert by[n].l3_est["hidden"] and by[n].l3_est["exposed_cycles"] == 0
-        assert by[n].l3_est["l3_cycles"] == round(copies[n]) and by[n].l3_est["l3_bytes"] == by[n].params_bytes
-    assert plan.est["cycles_per_frame"] == base.est["cycles_per_frame"] + round(exposed)
+    a, b, c = (by[n] for n in ("block2.1.0", "block3.0.0", "block3.1.0"))
+    copy = {lp.name: SETUP + lp.params_bytes / BW for lp in (a, b, c)}
+    assert copy[a.name] + copy[c.name] < sum(lp.est["cycles"] for lp in base.layers[:5])  # bus idle by then
+    options = {"000": copy[b.name] + copy[c.name], "001": copy[b.name],
+               "010": copy[c.name] - base.layers[6].est["cycles"], "011": copy[c.name]}
+    best = min(options, key=options.get)
+    assert best == "001"
+    slots = "".join(str(lp.params_slot ^ a.params_slot) for lp in (a, b, c))
+    assert slots == best
+    assert [(lp.params_issue_before) for lp in (a, b, c)] == [0, 6, 0]
+    assert b.l3_est["exposed_cycles"] == round(options[best]) and not b.l3_est["hidden"]
+    assert b.est["cycles"] == base.layers[6].est["cycles"] + round(options[best])
+    for lp in (a, c):
+        assert lp.l3_est["hidden"] and lp.l3_est["exposed_cycles"] == 0
+    for lp in (a, b, c):
+        assert lp.l3_est["l3_cycles"] == round(copy[lp.name]) and lp.l3_est["l3_bytes"] == lp.params_bytes
+    assert plan.est["cycles_per_frame"] == base.est["cycles_per_frame"] + round(options[best])
 
 
-@pytest.mark.parametrize("l2", ["512KiB", "480KiB", "460KiB", "440KiB"])
+@pytest.mark.parametrize("l2", ["512KiB", "480KiB", "440KiB", "400KiB", "300KiB"])
 def test_forced_l2_budgets_frontnet(l2):
     graph = frontnet_graph()
     plan = plan_network(graph, load_target("gap8", {"l2": l2}))
@@ -237,3 +252,38 @@ def test_plan_json_round_trip_with_l3(tmp_path):
     back = load_plan(tmp_path / "plan.json")
     assert back.to_dict() == plan.to_dict()
     assert back.l3_buffers == plan.l3_buffers and back.layers[0].row_groups == plan.layers[0].row_groups
+
+
+def test_report_cli_with_l3(monkeypatch, capsys, tmp_path):
+    """`report --l2 300KiB` on the FCNN: the L3 line, the L3 columns, JSON/CSV/MD, plot, plan.json."""
+    model = tmp_path / "fcnn.q.onnx"
+    fcnn_like_graph(0).to_onnx(model)
+    out = tmp_path / "out"
+    out.mkdir()
+    code, text, err = run_cli(monkeypatch, capsys, "report", str(model), "--l2", "300KiB", "--json", str(out / "r.json"),
+                              "--csv", str(out / "r.csv"), "--md", str(out / "r.md"), "--plan", str(out / "plan.json"),
+                              "--plots", str(out / "plots"))
+    assert code == 0, err
+    data = json.loads((out / "r.json").read_text())
+    plan = load_plan(out / "plan.json")
+    l3 = data["l3"]
+    assert l3["capacity"] == 8 * 1024 * 1024 and l3["used"] == plan.l3_used > 0
+    assert l3["spilled_tensors"] == ["conv1"] and l3["image_bytes"] == plan.l3_image_bytes
+    assert l3["traffic_bytes_per_frame"] == sum(lp.l3_est.get("l3_bytes", 0) for lp in plan.layers)
+    assert l3["traffic_bytes_per_frame"] >= 2 * 160 * 160 * 8 + plan.l3_image_bytes  # conv1 written and read once
+    assert f"{l3['used']:,} B used of 8,388,608 B HyperRAM" in text and "L3 copy" in text and "[ESTIMATE]" in text
+    assert "stage.conv1.0" in text and "l3_stream.0" in text
+    rows = list(csv.DictReader(io.StringIO((out / "r.csv").read_text())))
+    assert [r["params_home"] for r in rows] == [lp.params_home for lp in plan.layers]
+    assert [int(r["l3_bytes [B]"]) for r in rows] == [lp.l3_est.get("l3_bytes", 0) for lp in plan.layers]
+    assert [int(r["row_groups"]) for r in rows] == [len(lp.row_groups) for lp in plan.layers]
+    assert "| params |" in (out / "r.md").read_text()
+    assert (out / "plots" / "l2_plan.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_report_without_l3_has_no_l3_columns(monkeypatch, capsys, tmp_path):
+    model = tmp_path / "fcnn.q.onnx"
+    fcnn_like_graph(0).to_onnx(model)
+    code, text, err = run_cli(monkeypatch, capsys, "report", str(model))
+    assert code == 0, err
+    assert "L3" not in text and "params" not in text.split("\n\n")[-1].splitlines()[0]

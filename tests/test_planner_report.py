@@ -90,7 +90,7 @@ def test_report_cli_on_fcnn_onnx(monkeypatch, capsys, tmp_path, fcnn_onnx):
 
 
 def test_report_cli_over_budget_exits_2_and_writes_nothing(monkeypatch, capsys, tmp_path, fcnn_onnx):
-    code, text, err = run_cli(monkeypatch, capsys, "report", str(fcnn_onnx), "--l2", "300KiB",
+    code, text, err = run_cli(monkeypatch, capsys, "report", str(fcnn_onnx), "--l2", "110KiB",  # even with L3
                               "--json", str(tmp_path / "r.json"), "--plan", str(tmp_path / "plan.json"))
     assert code == 2 and err.startswith("error: network needs") and "B over" in err and err.count("\n") == 1
     assert list(tmp_path.iterdir()) == []

@@ -2,14 +2,18 @@
 
 Called by plan.py only when the L2 plan without L3 is over the target's L2 (rule zero: a network
 that fits keeps exactly its plan). The plan fields are documented in planner/types.py.
-1. Streamed params. Layers' packed params (l2.weight_arrays, each padded to 4 B) move to L3,
-   largest first, until the L2 plan fits. The streamed layers, in execution order, alternate
-   between two L2 stream slots (l3_stream.0/.1, whole-frame arena buffers, each as large as its
-   largest user): the k-th streamed layer uses slot k % 2 and its copy is issued right after the
-   previous user of that slot (the (k-2)-th) has run, i.e. before the layer following it (layer 0
-   for the first two), so it overlaps the compute of every layer in between; no layer in that
-   window reads the slot and the slot's copies never overlap.
-2. Activation spill, only if every layer with params is streamed and L2 still does not fit:
+1. Streamed params. Layers' packed params (l2.weight_arrays, each padded to 4 B) move to L3.
+   The streamed layers share two L2 stream slots (l3_stream.0/.1, whole-frame arena buffers,
+   each as large as its largest user); a layer's copy is issued right after the previous user of
+   its slot has run (before layer 0 for a slot's first user), so it overlaps the compute of every
+   layer in between; no layer in that window reads the slot and one slot's copies never overlap.
+   Which layers and which slots: among the sets "the n largest" (n = 1, 2, ...) and every slot
+   assignment of each (up to MAX_SLOT_SEARCH layers; beyond, alternating), the one that fits L2
+   with the fewest exposed copy cycles (l3_cost.timeline), then the least L3 traffic, then the
+   smallest slots. Streaming only the largest layer saves nothing (its slot is as big as its
+   arrays): the saving is the streamed params minus the slots.
+2. Activation spill, only if every layer with params is streamed (in the assignment with the
+   smallest slots) and L2 still does not fit:
    activation tensors (not the camera frames, not network outputs), largest first, move to L3
    until it fits. Every layer that writes or reads one is re-tiled in "hwc" order (H outermost),
    with tiles of at most 32, 16, ..., 1 output rows (the tallest that lets L2 fit, else the one
@@ -29,11 +33,12 @@ from __future__ import annotations
 from d2d_deploy.errors import BudgetError
 from d2d_deploy.ir import IntGraph, layer_macs
 from d2d_deploy.planner.l2 import L2Plan, _align, lifetimes, over_budget_message, plan_l2, weight_arrays
-from d2d_deploy.planner.l3_cost import apply_l3_costs
+from d2d_deploy.planner.l3_cost import apply_l3_costs, timeline
 from d2d_deploy.planner.types import L2Buffer, L3Buffer, LayerPlan
 
 PARAM_ALIGN = 4  # every params array padded to 4 B (L3_CONTRACT.md)
 N_SLOTS = 2
+MAX_SLOT_SEARCH = 10  # streamed layers up to which every slot assignment is tried (2^(n-1) of them)
 ROW_CAPS = (None, 32, 16, 8, 4, 2, 1)  # output rows per tile (= per row group) tried for a spilled tensor's users
 
 
@@ -42,10 +47,29 @@ def packed_params_bytes(graph: IntGraph, layer) -> int:
     return sum(_align(size, PARAM_ALIGN) for _, size in weight_arrays(graph, layer))
 
 
-def stream_schedule(streamed: list[int]) -> dict[int, tuple[int, int]]:
-    """Layer index -> (stream slot, index of the layer before which its copy is issued)."""
+def stream_schedule(streamed: list[int], slots: dict[int, int] | None = None) -> dict[int, tuple[int, int]]:
+    """Layer index -> (stream slot, index of the layer before which its copy is issued): the copy
+    is issued right after the previous user of the same slot has run (before layer 0 for a slot's
+    first user). slots: layer index -> slot (default: alternating in execution order)."""
     order = sorted(streamed)
-    return {k: (i % N_SLOTS, order[i - N_SLOTS] + 1 if i >= N_SLOTS else 0) for i, k in enumerate(order)}
+    slots = slots or {k: i % N_SLOTS for i, k in enumerate(order)}
+    last: dict[int, int] = {}
+    schedule = {}
+    for k in order:
+        schedule[k] = (slots[k], last[slots[k]] + 1 if slots[k] in last else 0)
+        last[slots[k]] = k
+    return schedule
+
+
+def slot_assignments(streamed: list[int]):
+    """Every slot map of the streamed layers (the first in slot 0: the slots are interchangeable);
+    beyond MAX_SLOT_SEARCH layers only the alternating one."""
+    order = sorted(streamed)
+    if len(order) > MAX_SLOT_SEARCH:
+        yield {k: i % N_SLOTS for i, k in enumerate(order)}
+        return
+    for bits in range(2 ** max(0, len(order) - 1)):
+        yield {k: 0 if i == 0 else (bits >> (i - 1)) & 1 for i, k in enumerate(order)}
 
 
 def row_groups(lp: LayerPlan) -> list[dict]:
@@ -103,13 +127,48 @@ class _Placement:
         self.graph, self.target, self.layers = graph, target, layers
         self.params = [packed_params_bytes(graph, layer) for layer in graph.layers]
         self.streamed: list[int] = []
+        self.slots: dict[int, int] | None = None  # None: alternating
         self.spilled: list[str] = []
+        self.cycles = [lp.est["cycles"] for lp in layers]  # without L3
+
+    def slot_bytes(self, slots=None) -> list[int]:
+        sizes = [0] * N_SLOTS
+        for k, (slot, _) in stream_schedule(self.streamed, slots or self.slots).items():
+            sizes[slot] = max(sizes[slot], self.params[k])
+        return sizes
+
+    def traffic(self) -> dict[int, list[int]]:
+        spilled = set(self.spilled)
+        return {i: group_traffic(self.graph, layer, row_groups(self.layers[i]), spilled)
+                for i, layer in enumerate(self.graph.layers) if layer.output in spilled or spilled.intersection(layer.inputs)}
+
+    def exposed(self, slots, traffic) -> float:
+        schedule = stream_schedule(self.streamed, slots)
+        streamed = {k: (self.params[k], issue) for k, (_, issue) in schedule.items()}
+        return sum(e for _, _, e in timeline(self.cycles, streamed, traffic, self.target))
+
+    def choose_slots(self, prefixes: list[list[int]]) -> L2Plan | None:
+        """Among the streamed sets `prefixes` and all their slot assignments, the one that fits L2
+        with the fewest exposed copy cycles (then the least L3 traffic, then the smallest slots);
+        sets self.streamed/self.slots and returns its L2 plan, or None if none fits."""
+        traffic = self.traffic()
+        ranked = []
+        for streamed in prefixes:
+            self.streamed = streamed
+            for slots in slot_assignments(streamed):
+                ranked.append((self.exposed(slots, traffic), sum(self.params[k] for k in streamed),
+                               sum(self.slot_bytes(slots)), len(ranked), streamed, slots))
+        ranked.sort(key=lambda r: r[:4])
+        for *_, streamed, slots in ranked:
+            self.streamed, self.slots = streamed, slots
+            l2 = self.l2()
+            if l2.used <= l2.capacity:
+                return l2
+        return None
 
     def extra_buffers(self) -> list[L2Buffer]:
         n = len(self.graph.layers)
-        slots = [0] * N_SLOTS
-        for k, (slot, _) in stream_schedule(self.streamed).items():
-            slots[slot] = max(slots[slot], self.params[k])
+        slots = self.slot_bytes()
         extra = [L2Buffer(f"l3_stream.{s}", "l3_stream", 0, size, -1, n - 1) for s, size in enumerate(slots) if size]
         for tensor in self.spilled:
             users = _users(self.graph, tensor)
@@ -139,11 +198,11 @@ def place_l3(graph: IntGraph, target: dict, layers: list[LayerPlan], replan_hwc)
     the L3 buffers."""
     place = _Placement(graph, target, list(layers))
     capacity = target["l2"]["total_bytes"]
-    l2 = place.l2()
-    for k in sorted((k for k, b in enumerate(place.params) if b), key=lambda k: (-place.params[k], k)):
-        if l2.used <= capacity:
-            break
-        place.streamed.append(k)
+    largest_first = sorted((k for k, b in enumerate(place.params) if b), key=lambda k: (-place.params[k], k))
+    l2 = place.choose_slots([largest_first[:n] for n in range(1, len(largest_first) + 1)])
+    if l2 is None:  # every layer streamed, in the assignment with the smallest slots, then spill
+        place.streamed = largest_first
+        place.slots = min(slot_assignments(largest_first), key=lambda slots: sum(place.slot_bytes(slots)))
         l2 = place.l2()
     if l2.used > capacity:
         for tensor in _spill_candidates(graph):
@@ -171,6 +230,7 @@ def place_l3(graph: IntGraph, target: dict, layers: list[LayerPlan], replan_hwc)
             place.spilled.append(tensor)
             l2 = place.l2()
             if l2.used <= capacity:
+                l2 = place.choose_slots([place.streamed]) or l2  # the best-hidden assignment that still fits
                 break
     if l2.used > capacity:
         biggest = max(range(len(place.params)), key=place.params.__getitem__)
@@ -179,7 +239,7 @@ def place_l3(graph: IntGraph, target: dict, layers: list[LayerPlan], replan_hwc)
             f"{len(place.streamed)} layers streamed from L3 (largest: layer '{graph.layers[biggest].name}', "
             f"{place.params[biggest]:,} B in one stream slot) and {len(place.spilled)} activation tensors in L3")
     out, l3_buffers, offset = [], [], 0
-    schedule = stream_schedule(place.streamed)
+    schedule = stream_schedule(place.streamed, place.slots)
     spilled = set(place.spilled)
     traffic: dict[int, list[int]] = {}
     for i, (layer, lp) in enumerate(zip(graph.layers, place.layers)):

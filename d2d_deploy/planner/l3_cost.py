@@ -28,42 +28,52 @@ def copy_cycles(n_bytes: int, target: dict, transfers: int = 1) -> float:
     return transfers * l3["transfer_setup_cycles"] + n_bytes / l3["l3_l2_bytes_per_cycle"]
 
 
-def apply_l3_costs(layers: list[LayerPlan], traffic: dict[int, list[int]], target: dict, macs: list[int]) -> None:
-    """Fill each L3-using layer's l3_est and add its exposed cycles to est["cycles"] (in place).
+def timeline(cycles: list[float], streamed: dict[int, tuple[int, int]], traffic: dict[int, list[int]],
+             target: dict) -> list[tuple[int, float, float]]:
+    """(L3 bytes, L3 copy cycles, exposed cycles) of every layer (see the module docstring).
 
-    traffic: layer index -> the byte counts of that layer's row-group copies, in order (empty for
-    layers without row groups)."""
+    cycles: each layer's estimate without L3; streamed: layer index -> (params bytes, index of
+    the layer before which its copy is issued); traffic: layer index -> its row-group copies'
+    bytes, in order."""
     issued: dict[int, list[int]] = {}
-    for k, lp in enumerate(layers):
-        if lp.params_home == "l3":
-            issued.setdefault(lp.params_issue_before, []).append(k)
+    for k, (_, issue) in sorted(streamed.items()):
+        issued.setdefault(issue, []).append(k)
     now = bus_free = 0.0
     done: dict[int, float] = {}
-    for j, lp in enumerate(layers):
+    out = []
+    for j, compute in enumerate(cycles):
         for k in issued.get(j, []):
-            bus_free = max(now, bus_free) + copy_cycles(layers[k].params_bytes, target)
+            bus_free = max(now, bus_free) + copy_cycles(streamed[k][0], target)
             done[k] = bus_free
         l3_bytes, l3_cycles, exposed = 0, 0.0, 0.0
-        if lp.params_home == "l3":
-            l3_bytes += lp.params_bytes
-            l3_cycles += copy_cycles(lp.params_bytes, target)
+        if j in streamed:
+            l3_bytes += streamed[j][0]
+            l3_cycles += copy_cycles(streamed[j][0], target)
             exposed += max(0.0, done[j] - now)
         copies = traffic.get(j, [])
         if copies:
             start = max(now + exposed, bus_free)
             group_cycles = [copy_cycles(n, target) for n in copies]
             edges = group_cycles[0] + (group_cycles[-1] if len(copies) > 1 else 0.0)
-            compute = lp.est["cycles"]
-            spill_exposed = (start - now - exposed) + edges + max(0.0, sum(group_cycles) - edges - compute)
+            exposed += (start - now - exposed) + edges + max(0.0, sum(group_cycles) - edges - compute)
             bus_free = start + sum(group_cycles)
             l3_bytes += sum(copies)
             l3_cycles += sum(group_cycles)
-            exposed += spill_exposed
-        if l3_bytes:
-            exposed_cycles = int(round(exposed))
-            lp.l3_est = {"label": cost.LABEL, "l3_bytes": l3_bytes, "l3_cycles": int(round(l3_cycles)),
-                         "hidden": exposed_cycles == 0, "exposed_cycles": exposed_cycles}
-            cycles = lp.est["cycles"] + exposed_cycles
-            lp.est = {**lp.est, "cycles": cycles, "mac_per_cycle": macs[j] / cycles,
-                      "peak_pct": 100.0 * macs[j] / cycles / cost.peak_macs_per_cycle(target)}
-        now += lp.est["cycles"]
+        out.append((l3_bytes, l3_cycles, exposed))
+        now += compute + exposed
+    return out
+
+
+def apply_l3_costs(layers: list[LayerPlan], traffic: dict[int, list[int]], target: dict, macs: list[int]) -> None:
+    """Fill each L3-using layer's l3_est and add its exposed cycles to est["cycles"] (in place)."""
+    streamed = {k: (lp.params_bytes, lp.params_issue_before) for k, lp in enumerate(layers) if lp.params_home == "l3"}
+    for j, (lp, (l3_bytes, l3_cycles, exposed)) in enumerate(
+            zip(layers, timeline([lp.est["cycles"] for lp in layers], streamed, traffic, target))):
+        if not l3_bytes:
+            continue
+        exposed_cycles = int(round(exposed))
+        lp.l3_est = {"label": cost.LABEL, "l3_bytes": l3_bytes, "l3_cycles": int(round(l3_cycles)),
+                     "hidden": exposed_cycles == 0, "exposed_cycles": exposed_cycles}
+        cycles = lp.est["cycles"] + exposed_cycles
+        lp.est = {**lp.est, "cycles": cycles, "mac_per_cycle": macs[j] / cycles,
+                  "peak_pct": 100.0 * macs[j] / cycles / cost.peak_macs_per_cycle(target)}

@@ -177,7 +177,7 @@ def summary_lines(data: dict) -> list[tuple[str, str]]:
                f"{l2['lower_bound']:,} B, overhead {l2['overhead_pct']:.1f} %"),
         ("", " + ".join(f"{label} {l2['breakdown'][k]:,} B" for k, label in L2_PARTS) + f" (arena peak layer {l2['peak_layer']})"),
         ("", f"code and runtime: {l2['code_and_runtime_source']}"),
-        ("weights", f"{data['weights_bytes']:,} B ({weights_parts})"),
+        ("weights", f"{data['weights_bytes']:,} B" + (f" ({weights_parts})" if weights_parts else "")),
         ("MACs", f"{data['total_macs']:,} MAC"),
         ("est. cycles", f"{est['cycles_per_frame']:,} cycles/frame, {est['mac_per_cycle']:.2f} MAC/cycle "
                         f"({est['peak_pct']:.1f} % of the {est['peak_mac_per_cycle']} MAC/cycle peak) [ESTIMATE]"),

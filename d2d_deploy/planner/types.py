@@ -44,9 +44,10 @@ neutral defaults below (params_home "l2", -1, 0, [], {}). Otherwise:
   not). Layers with params_home "l3" have their packed params at params_l3_offset in L3 (the L3
   image, l3_image.bin: byte 0 = L3 address 0) and no "weights" L2Buffers; they run from L2
   stream buffer "l3_stream.<params_slot>" (kind "l3_stream", two slots .0/.1, each as large as
-  the largest params_bytes using it, live the whole frame). The L3->L2 copy into the slot is
-  issued right before layer params_issue_before runs (<= own index; == own index: not hidden)
-  and waited for right before the layer itself runs. Guarantee: no layer running in
+  the largest params_bytes using it, live the whole frame; a slot no layer uses has no buffer).
+  Slots need not alternate (the planner picks the assignment whose copies hide best). The
+  L3->L2 copy into the slot is issued right before layer params_issue_before runs (<= own
+  index; == own index: not hidden) and waited for right before the layer itself runs. Guarantee: no layer running in
   [params_issue_before, own index) reads that slot, and no other streamed layer's copy into
   the same slot is in flight meanwhile (issue windows of one slot never overlap).
 - Activation spill. An L3-resident activation tensor has no arena L2Buffer: it is an
