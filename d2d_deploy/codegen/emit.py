@@ -22,7 +22,7 @@ import d2d_deploy
 from d2d_deploy import gap_sdk, kernel_select
 from d2d_deploy.codegen import tile_table
 from d2d_deploy.codegen.gvsoc import gvsoc_context
-from d2d_deploy.codegen.l3 import IMAGE_FILE, IMAGE_SECTION, POINTER_FIELDS, L3Project, l3_project
+from d2d_deploy.codegen.l3 import IMAGE_FILE, IMAGE_SECTION, POINTER_FIELDS, L3Project, l3_project, spilled_tensors
 from d2d_deploy.codegen.layer_sources import LayerSource, c_ident, layer_sources
 from d2d_deploy.codegen.weights import ConstArray, c_literal, layer_constants
 from d2d_deploy.errors import D2DError
@@ -67,6 +67,7 @@ class TensorEntry:
     offset: int  # L2 arena offset (the graph input: set per frame)
     nbytes: int
     dtype: str
+    l3: bool = False  # spilled to L3 (no L2 buffer: network.c rebinds it per row group)
 
 
 def _env() -> jinja2.Environment:
@@ -78,7 +79,12 @@ def _env() -> jinja2.Environment:
 def _tensor_table(graph: IntGraph, plan: NetworkPlan) -> list[TensorEntry]:
     offsets = {b.name: b for b in plan.l2_buffers if b.kind in ("activation", "input")}
     entries = [TensorEntry(0, graph.input, 0, graph.tensor(graph.input).nbytes, graph.tensor(graph.input).dtype)]
+    in_l3 = spilled_tensors(plan)
     for layer in graph.layers:
+        if layer.output in in_l3:
+            info = graph.tensor(layer.output)
+            entries.append(TensorEntry(len(entries), layer.output, 0, info.nbytes, info.dtype, True))
+            continue
         buf = offsets.get(layer.output)
         if buf is None:
             raise D2DError(f"plan: no L2 buffer for tensor '{layer.output}' (layer '{layer.name}'); re-plan for this model")
@@ -176,12 +182,26 @@ def _rv32_link_flags(ld_scripts: list[str], l3: L3Project | None) -> str:
     return " ".join(RV32_L3_MEMORY_FLAGS if l3 is not None else RV32_MEMORY_FLAGS)
 
 
+def _rows_of(l3: L3Project | None, n_layers: int) -> list[int]:
+    """Layer -> its row of network.c's row-group table, -1 = an ordinary layer."""
+    rows = {r.layer: k for k, r in enumerate(l3.row_layers)} if l3 is not None else {}
+    return [rows.get(i, -1) for i in range(n_layers)]
+
+
 def _l3_context(l3: L3Project | None) -> dict | None:
     """network.c's L3 tables: one row per streamed layer (layer -> its row, -1 = none)."""
     if l3 is None:
         return None
     return {"streams": l3.streams, "fields": POINTER_FIELDS, "image_bytes": len(l3.image), "l3_bytes": l3.l3_bytes,
-            "image_file": IMAGE_FILE, "image_section": IMAGE_SECTION}
+            "image_file": IMAGE_FILE, "image_section": IMAGE_SECTION, "row_layers": [_row_context(r) for r in l3.row_layers],
+            "spilled": l3.spilled, "readback_bytes": l3.readback_bytes}
+
+
+def _row_context(r) -> dict:
+    """One row-group layer's C initializers: its groups and its (in0, in1, out) sides."""
+    sides = [(-1, 0, 0, 0, 0) if side is None else (side.tensor, side.l3_addr, side.row_bytes, *side.stage)
+             for side in (*r.inputs, r.output)]
+    return {"layer": r.layer, "groups": r.groups, "sides": sides}
 
 
 def dma_max_outstanding(target: dict) -> int:
@@ -222,11 +242,11 @@ def _static_files() -> dict[str, bytes]:
 def generate(graph: IntGraph, plan: NetworkPlan, model_name: str = "model.q.onnx") -> dict[str, bytes]:
     """All files of the project for `graph` tiled by `plan` (relative path -> content)."""
     srcs = layer_sources(graph, plan)
-    l3 = l3_project(graph, plan, srcs)
-    streamed = {s.layer: k for k, s in enumerate(l3.streams)} if l3 is not None else {}
-    consts = layer_constants(graph, [s.cid for s in srcs])
     tensors = _tensor_table(graph, plan)
     tensor_index = {t.name: t.index for t in tensors}
+    l3 = l3_project(graph, plan, srcs, tensor_index)
+    streamed = {s.layer: k for k, s in enumerate(l3.streams)} if l3 is not None else {}
+    consts = layer_constants(graph, [s.cid for s in srcs])
     n_cores = int(plan.target["cores"])
     layers = [_layer_context(graph, s, consts[s.cid], tensor_index, n_cores) for s in srcs]
     for i in streamed:  # its params are in an L2 stream slot, set by network.c per run
@@ -246,6 +266,7 @@ def generate(graph: IntGraph, plan: NetworkPlan, model_name: str = "model.q.onnx
         "dma_max_outstanding": dma_max_outstanding(plan.target),
         "arrays": [a for s in srcs if s.index not in streamed for _, a in sorted(consts[s.cid].items())],
         "l3": _l3_context(l3), "l3_stream_of": [streamed.get(s.index, -1) for s in srcs],
+        "l3_rows_of": _rows_of(l3, len(srcs)),
         "l3_srcs": ["l3_image.c"] if l3 is not None else [],
         "decode": decode[-1] if decode else None, "n_cores": n_cores,
         "target": plan.target, "layer_files": [entry["file"] for entry in layers],

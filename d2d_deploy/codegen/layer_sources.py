@@ -145,7 +145,10 @@ def check_plan(graph: IntGraph, plan: NetworkPlan) -> None:
 def tile_rows(graph: IntGraph, layer: Layer, lp: LayerPlan) -> list[TileRow]:
     """The tile table. Slots: a tile whose input (or output channels) equal the previous
     tile's reuses the slot that holds them (the planner's DMA reuse rule); otherwise it loads
-    into the other slot when double-buffered, so the prefetch never overwrites live data."""
+    into the other slot when double-buffered, so the prefetch never overwrites live data. The
+    first tile of each row group (lp.row_groups: tensors in L3, network.c runs each group as
+    its own tile loop from freshly staged rows) loads everything it uses."""
+    group_starts = {g["tiles"][0] for g in lp.row_groups}
     out_info = graph.tensors[layer.output]
     in_shape = graph.tensors[layer.inputs[0]].shape
     rows: list[TileRow] = []
@@ -153,11 +156,12 @@ def tile_rows(graph: IntGraph, layer: Layer, lp: LayerPlan) -> list[TileRow]:
     in_slot = w_slot = lp.l1.buffers - 1  # so the first load goes to slot 0
     for i, t in enumerate(lp.tiles):
         _check_tile(layer, t, i, in_shape, out_info.shape)
-        load_in = int(prev is None or (t.in_h, t.in_w, t.in_c) != (prev.in_h, prev.in_w, prev.in_c))
+        fresh = prev is None or i in group_starts
+        load_in = int(fresh or (t.in_h, t.in_w, t.in_c) != (prev.in_h, prev.in_w, prev.in_c))
         if load_in:
             in_slot = (in_slot + 1) % lp.l1.buffers
         has_params = layer.op in PARAM_OPS
-        load_params = int(has_params and (prev is None or t.out_c != prev.out_c))
+        load_params = int(has_params and (fresh or t.out_c != prev.out_c))
         if load_params:
             w_slot = (w_slot + 1) % lp.l1.buffers
         rows.append(_tile_row(layer, lp, t, i, in_shape, out_info,

@@ -136,6 +136,11 @@ static void compute(const d2d_layer_t *L, const d2d_tile_t *t, uint32_t out_slot
 
 int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf_t *perf)
 {
+    return d2d_exec_tiles(L, tensors, 0, L->n_tiles, perf);
+}
+
+int d2d_exec_tiles(const d2d_layer_t *L, uint8_t *const *tensors, uint32_t first, uint32_t end, d2d_layer_perf_t *perf)
+{
     uint32_t i, t0, slot, leftover = 0;
     d2d_dma_ring_t ring;
     d2d_jobs_t load_jobs[2], store_jobs[2];
@@ -150,11 +155,11 @@ int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf
         set_begin(&ring, &load_jobs[i]);
         set_begin(&ring, &store_jobs[i]);
     }
-    issue_loads(&ring, L, &L->tiles[0], l1, tensors, &load_jobs[0]);
-    for (i = 0; i < L->n_tiles; i++) {
+    issue_loads(&ring, L, &L->tiles[first], l1, tensors, &load_jobs[L->buffers == 2 ? (first & 1u) : 0u]);
+    for (i = first; i < end; i++) {
         const d2d_tile_t *t = &L->tiles[i];
         uint32_t set = L->buffers == 2 ? (i & 1u) : 0u;
-        if (L->buffers == 2 && i + 1 < L->n_tiles)
+        if (L->buffers == 2 && i + 1 < end)
             issue_loads(&ring, L, &L->tiles[i + 1], l1, tensors, &load_jobs[set ^ 1u]);
         wait_all(&ring, &load_jobs[set]);
         wait_all(&ring, &store_jobs[set]); /* the store that last used this output slot */
@@ -163,7 +168,7 @@ int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf
         perf->kernel += d2d_perf_read() - t0;
         xfer_out(&ring, &store_jobs[set], out + t->xout_off, l1 + L->l1.y[i % L->buffers],
                  &L->shapes[D2D_TILE_SHAPE(t)].xout);
-        if (L->buffers == 1 && i + 1 < L->n_tiles)
+        if (L->buffers == 1 && i + 1 < end)
             issue_loads(&ring, L, &L->tiles[i + 1], l1, tensors, &load_jobs[0]);
     }
     wait_all(&ring, &store_jobs[0]);

@@ -96,6 +96,10 @@ typedef struct d2d_layer_perf {
 
 /* Run one layer; tensors[i] is the L2 address of tensor i. Returns 0, or -1 if L1 is short. */
 int d2d_exec_layer(const d2d_layer_t *layer, uint8_t *const *tensors, d2d_layer_perf_t *perf);
+/* Run tiles [first, end) of a layer only (a row group of a layer with tensors in L3, network.c);
+ * tile `first` must have its load flags set (codegen sets them at every group start). */
+int d2d_exec_tiles(const d2d_layer_t *layer, uint8_t *const *tensors, uint32_t first, uint32_t end,
+                   d2d_layer_perf_t *perf);
 
 /* Kernel wrappers: d2d_call_X forks kernel d2d_X of d2d_kernels.h (chosen per layer by codegen). */
 void d2d_call_conv2d_u8_s8(void *call);

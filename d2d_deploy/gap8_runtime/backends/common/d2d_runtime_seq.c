@@ -262,7 +262,7 @@ void d2d_dma_wait(d2d_dma_job_t *job)
 
 /* ---- L3: a separate block of memory, transfers completing at their wait like the DMA ---- */
 
-#define D2D_L3_MAX_OUTSTANDING 8u /* in-flight L3 transfers checked against each other */
+#define D2D_L3_MAX_OUTSTANDING 16u /* in-flight L3 transfers checked against each other */
 
 static const uint8_t *l3_image;
 static uint32_t l3_image_bytes, l3_size;
