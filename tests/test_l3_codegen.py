@@ -1,12 +1,12 @@
-"""Streamed params (issue 12, codegen/runtime side): networks whose weights do not fit L2 run
-bit-exact, every layer, on host and rv32 with their params copied L3 -> L2 stream slot ahead of
-use (Frontnet baseline, a network with 1.08 MB of weights, the FCNN with every layer
-streamed, also at a small L1 and with random DMA/L3 completion); the C-level checks bite on a
-removed L3 wait and on a prefetch moved into a slot still in use; a network that fits L2
-generates exactly what it generated before L3; the L3 image holds each layer's params at its
-offset; gvsoc refuses an L3 project.
+"""L3 in the generated C (issue 12, codegen/runtime side), on the planner's own L3 plans:
+networks that do not fit L2 run bit-exact, every layer, on host and rv32 -- the Frontnet
+baseline and a network with 1.08 MB of weights (params streamed L3 -> L2 stream slot ahead of
+use), the Frontnet and the FCNN at forced small L2 budgets (activations spilled to L3 too, run
+in row groups), at a small L1, and with random DMA/L3 completion; the C-level checks bite on a
+removed L3 wait, a prefetch moved into a slot still in use and a removed row-group load wait;
+a network that fits L2 generates exactly what it generated before L3; the L3 image holds each
+layer's params at its offset; gvsoc refuses an L3 project; bad L3 plans are refused.
 
-The plans are TEST-BUILT (tests/test_l3_support.py) until the planner's L3 placement lands.
 Expected values come from d2d_deploy.sim; faults are injected into copies of generated projects.
 """
 from __future__ import annotations
@@ -25,7 +25,6 @@ import pytest
 import random_graphs as testing
 from rungs import rung_unavailable
 from test_codegen_support import assert_exact, frames, run_and_compare
-from test_l3_support import stream_plan
 from testnets import OVER_L2_NETWORKS
 from d2d_deploy import quantize
 from d2d_deploy.codegen.emit import generate
@@ -37,7 +36,7 @@ from d2d_deploy.planner.plan import plan_network
 from d2d_deploy.targets import load_target
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None, reason="needs gcc and make")
-FRONTNET_STREAM_MIN = 16 * 1024  # bytes: Frontnet's four layers of >= 16 kB of params go to L3
+SMALL_L2 = {"frontnet": 300 * 1024, "fcnn": 150 * 1024}  # bytes: budgets that also spill activations
 
 
 @pytest.fixture(scope="module")
@@ -62,8 +61,12 @@ def _graph(request, name):
     return {"fcnn": lambda: testing.fcnn_like_graph(seed=5)}.get(name, lambda: request.getfixturevalue(name))()
 
 
-def _project(out: Path, graph, overrides=None, min_bytes=1) -> Path:
-    write_project(out, generate(graph, stream_plan(graph, overrides, min_bytes)))
+def _plan(graph, overrides=None):
+    return plan_network(graph, load_target("gap8", overrides or {}))
+
+
+def _project(out: Path, graph, overrides=None) -> Path:
+    write_project(out, generate(graph, _plan(graph, overrides)))
     return out
 
 
@@ -74,27 +77,31 @@ def _need_rv32(backend):
                 rung_unavailable(f"{tool} not found; run `make setup`")
 
 
-def test_over_l2_networks_do_not_fit_l2(frontnet, heavy):
-    from d2d_deploy.errors import BudgetError
+def test_over_l2_networks_need_l3(frontnet, heavy):
+    """Their params alone (Frontnet: with its activations) exceed the 512 KiB of L2: the planner streams some."""
+    from d2d_deploy.planner.l2 import weight_arrays
 
-    for graph in (frontnet, heavy):
-        with pytest.raises(BudgetError, match="of L2"):
-            plan_network(graph, load_target("gap8", {}))
+    for graph, params_min in ((frontnet, 300_000), (heavy, 1_000_000)):
+        plan = _plan(graph)
+        assert sum(size for layer in graph.layers for _, size in weight_arrays(graph, layer)) > params_min
+        assert any(lp.params_home == "l3" for lp in plan.layers) and plan.l2_capacity == 512 * 1024
 
 
-@pytest.mark.parametrize("name,backend,overrides,min_bytes", [
-    ("fcnn", "host", {}, 1), ("fcnn", "rv32", {}, 1),
-    ("frontnet", "host", {}, FRONTNET_STREAM_MIN), ("frontnet", "rv32", {}, FRONTNET_STREAM_MIN),
-    ("frontnet", "host", {"l1": 8192, "cores": 2}, FRONTNET_STREAM_MIN),
-    ("heavy", "host", {}, 64 * 1024), ("heavy", "rv32", {}, 64 * 1024),
-    ("heavy", "host", {"l1": 16384}, 1)])
-def test_streamed_params_bit_exact(request, workdir, name, backend, overrides, min_bytes):
+@pytest.mark.parametrize("name,backend,overrides,spills", [
+    ("frontnet", "host", {}, False), ("frontnet", "rv32", {}, False),
+    ("heavy", "host", {}, False), ("heavy", "rv32", {}, False), ("heavy", "host", {"l1": 16384}, False),
+    ("frontnet", "host", {"l2": SMALL_L2["frontnet"]}, True), ("frontnet", "rv32", {"l2": SMALL_L2["frontnet"]}, True),
+    ("frontnet", "host", {"l2": SMALL_L2["frontnet"], "l1": 8192, "cores": 2}, True),
+    ("fcnn", "host", {"l2": SMALL_L2["fcnn"]}, True), ("fcnn", "rv32", {"l2": SMALL_L2["fcnn"]}, True)])
+def test_over_l2_bit_exact(request, workdir, name, backend, overrides, spills):
     _need_rv32(backend)
     graph = _graph(request, name)
     tag = "_".join(f"{k}{v}" for k, v in overrides.items())
-    project = _project(workdir / f"{name}_{backend}_{tag}_{min_bytes}", graph, overrides, min_bytes)
+    project = _project(workdir / f"{name}_{backend}_{tag}", graph, overrides)
     streamed = json.loads((project / "manifest.json").read_text())["l3"]["streamed_layers"]
-    assert streamed and "d2d_l3_wait" in (project / "network.c").read_text()
+    network_c = (project / "network.c").read_text()
+    assert streamed and "d2d_l3_wait" in network_c
+    assert ("l3_run_rows(L, &l3_rows" in network_c) == spills
     for layer in streamed:  # their params are not in weights.c: only in the L3 image
         assert not re.search(rf"_l\d+_{c_ident(layer)}\[", (project / "weights.c").read_text())
     report, _ = run_and_compare(project, backend, graph, frames(graph, 3, seed=1))
@@ -103,19 +110,19 @@ def test_streamed_params_bit_exact(request, workdir, name, backend, overrides, m
 
 def test_random_completion_order_is_bit_exact(workdir, frontnet, monkeypatch):
     monkeypatch.setenv("D2D_DMA_RANDOM_SEED", "12")
-    project = _project(workdir / "frontnet_random", frontnet, {}, FRONTNET_STREAM_MIN)
+    project = _project(workdir / "frontnet_random", frontnet, {"l2": SMALL_L2["frontnet"]})
     report, result = run_and_compare(project, "host", frontnet, frames(frontnet, 2, seed=2))
     assert "complete in random order (seed 12)" in result.log
     assert_exact(report)
 
 
 def test_l3_image_holds_each_layers_params_at_its_offset(workdir, frontnet):
-    plan = stream_plan(frontnet, {}, FRONTNET_STREAM_MIN)
+    plan = _plan(frontnet)
     project = workdir / "frontnet_image"
     write_project(project, generate(frontnet, plan))
     image = (project / "l3_image.bin").read_bytes()
     streamed = [(layer, lp) for layer, lp in zip(frontnet.layers, plan.layers) if lp.params_home == "l3"]
-    assert len(streamed) == 4 and len(image) == sum(lp.params_bytes for _, lp in streamed) > 256 * 1024
+    assert streamed and len(image) == plan.l3_image_bytes == sum(lp.params_bytes for _, lp in streamed) > 200 * 1024
     for layer, lp in streamed:
         c_out = layer.weight.shape[0]
         w = layer.weight.astype(np.int8).tobytes()
@@ -161,7 +168,15 @@ def frontnet_onnx(workdir, frontnet) -> Path:
 
 @pytest.fixture(scope="module")
 def frontnet_project(workdir, frontnet) -> Path:
-    return _project(workdir / "frontnet_faults", frontnet, {}, FRONTNET_STREAM_MIN)
+    return _project(workdir / "frontnet_faults", frontnet, {"l2": SMALL_L2["frontnet"]})
+
+
+def _slot_clash(plan):
+    """(first, second): two streamed layers of one slot, the second's copy issued after the first
+    ran (the first not layer 0, so the host rung can name the layer a failure stops in)."""
+    streamed = [(i, lp) for i, lp in enumerate(plan.layers) if lp.params_home == "l3"]
+    return next((a, b) for (a, la), (b, lb) in zip(streamed, streamed[1:])
+                if a > 0 and la.params_slot == lb.params_slot and lb.params_issue_before > a)
 
 
 def _verify_host(onnx: Path, project: Path) -> subprocess.CompletedProcess:
@@ -190,7 +205,7 @@ def test_the_unfaulted_project_passes(frontnet_onnx, frontnet_project):
 
 def test_a_removed_l3_wait_fails_at_that_layer(workdir, frontnet, frontnet_onnx, frontnet_project):
     """The last streamed layer runs without waiting for its copy: it reads the poison."""
-    last = [layer.name for layer, lp in zip(frontnet.layers, stream_plan(frontnet, {}, FRONTNET_STREAM_MIN).layers)
+    last = [layer.name for layer, lp in zip(frontnet.layers, _plan(frontnet, {"l2": SMALL_L2["frontnet"]}).layers)
             if lp.params_home == "l3"][-1]
     project = _copy(frontnet_project, workdir / "no_l3_wait")
     text = (project / "network.c").read_text()
@@ -202,37 +217,50 @@ def test_a_removed_l3_wait_fails_at_that_layer(workdir, frontnet, frontnet_onnx,
 
 
 def test_a_prefetch_into_the_slot_still_in_use_is_caught(workdir, frontnet, frontnet_onnx, frontnet_project):
-    """The third streamed layer's copy is issued one streamed layer earlier: into its slot
-    while the first streamed layer's copy into that slot is still in flight (and that layer
-    then reads it)."""
-    plan = stream_plan(frontnet, {}, FRONTNET_STREAM_MIN)
-    streamed = [i for i, lp in enumerate(plan.layers) if lp.params_home == "l3"]
-    first, third = streamed[0], streamed[2]
+    """A streamed layer's copy is issued before the previous user of its slot runs: into the
+    slot while that layer's own copy is still in flight (and that layer then reads it)."""
+    plan = _plan(frontnet, {"l2": SMALL_L2["frontnet"]})
+    first, second = _slot_clash(plan)
     project = _copy(frontnet_project, workdir / "l3_prefetch_clash")
-    lines = (project / "network.c").read_text().splitlines(keepends=True)
-    row = next(k for k, line in enumerate(lines) if line.startswith(f"    {{ {third}u, {streamed[1]}u, "))
-    lines[row] = lines[row].replace(f"{{ {third}u, {streamed[1]}u, ", f"{{ {third}u, {first}u, ", 1)
-    (project / "network.c").write_text("".join(lines))
+    text = (project / "network.c").read_text()
+    row = f"    {{ {second}u, {plan.layers[second].params_issue_before}u, "
+    assert text.count(row) == 1
+    (project / "network.c").write_text(text.replace(row, f"    {{ {second}u, {first}u, "))
     proc = _verify_host(frontnet_onnx, project)
     _fails_at(proc, frontnet.layers[first].name)
     assert "its L2 bytes overlap those of an L3 transfer still in flight (into L2)" in proc.stderr
 
 
+def test_a_removed_row_group_load_wait_fails_at_that_layer(workdir, frontnet, frontnet_onnx, frontnet_project):
+    """The first layer reading a spilled tensor computes its groups without waiting for the
+    staged rows: it reads the poison."""
+    plan = _plan(frontnet, {"l2": SMALL_L2["frontnet"]})
+    spilled = {b.name for b in plan.l3_buffers if b.kind == "activation"}
+    reader = next(layer.name for layer in frontnet.layers if set(layer.inputs) & spilled)
+    project = _copy(frontnet_project, workdir / "no_rows_wait")
+    text = (project / "network.c").read_text()
+    wait = "        rows_wait(R, load[slot]);\n"
+    assert text.count(wait) == 1
+    (project / "network.c").write_text(text.replace(wait, f'        if (strcmp(L->name, "{reader}") != 0) /* injected */\n    ' + wait))
+    _fails_at(_verify_host(frontnet_onnx, project), reader)
+
+
 # ---- plans codegen refuses -------------------------------------------------------------------
 
 def test_a_plan_reusing_a_slot_in_flight_is_refused(frontnet):
-    plan = stream_plan(frontnet, {}, FRONTNET_STREAM_MIN)
-    streamed = [i for i, lp in enumerate(plan.layers) if lp.params_home == "l3"]
-    plan.layers[streamed[2]].params_issue_before = streamed[0]
-    with pytest.raises(D2DError, match=rf"layer '{re.escape(frontnet.layers[streamed[2]].name)}': its params are "
-                                       r"copied into l3_stream\.0 before layer \d+, while layer .* still uses that slot"):
+    plan = _plan(frontnet)
+    first, second = _slot_clash(plan)
+    plan.layers[second].params_issue_before = first
+    with pytest.raises(D2DError, match=rf"layer '{re.escape(frontnet.layers[second].name)}': its params are "
+                                       rf"copied into l3_stream\.\d before layer {first}, while layer .* still uses that slot"):
         generate(frontnet, plan)
 
 
-def test_row_groups_are_refused_with_one_line(frontnet):
-    plan = stream_plan(frontnet, {}, FRONTNET_STREAM_MIN)
-    plan.layers[1].row_groups = [{"out_h": [0, 4], "in_h": [0, 9], "tiles": [0, 1]}]
-    with pytest.raises(D2DError, match="row groups .* which codegen does not implement yet"):
+def test_a_row_group_missing_a_tiles_rows_is_refused(frontnet):
+    plan = _plan(frontnet, {"l2": SMALL_L2["frontnet"]})
+    lp = next(lp for lp in plan.layers if len(lp.row_groups) > 1)
+    lp.row_groups[0]["in_h"] = [lp.row_groups[0]["in_h"][0], lp.row_groups[0]["in_h"][0] + 1]
+    with pytest.raises(D2DError, match=rf"plan: layer '{re.escape(lp.name)}': row group .*: a tile has output rows"):
         generate(frontnet, plan)
 
 
