@@ -1,6 +1,7 @@
 """The generated GAP SDK project compiles against the GAP SDK's own headers (gap_sdk a23026507efe,
-PulpOS v1 for GAP8), for the FCNN and for a network with every layer kind, with XPULP=0 and 1,
-for the SDK board configs ai_deck and gapuino_v3.
+PulpOS v1 for GAP8), for the FCNN, for a network with every layer kind and for the FCNN with
+L3 (params streamed from HyperRAM, activations spilled in row groups, the image in flash), with
+XPULP=0 and 1, for the SDK board configs ai_deck and gapuino_v3.
 
 The project's own Makefile runs, with RULES_DIR pointing at tests/gap_sdk_rules: a stand-in for
 the SDK's pmsis_rules.mk that compiles each of APP_SRCS with APP_CFLAGS (-Wall -Wextra -Werror)
@@ -32,6 +33,7 @@ from test_codegen_support import make_project
 REPO = Path(__file__).resolve().parent.parent
 RULES = Path(__file__).resolve().parent / "gap_sdk_rules"
 CHECK_CFLAGS = ["-include", str(RULES / "pmsis_checked.h"), "-Wno-error=unused-function"]
+L3_FCNN_L2 = 150 * 1024  # bytes: an L2 budget at which the FCNN streams params and spills activations
 
 
 
@@ -88,7 +90,9 @@ def our_diagnostics(output: str, sdk_root: Path) -> list[str]:
 def projects(tmp_path_factory) -> dict[str, Path]:
     tmp = tmp_path_factory.mktemp("gap_sdk")
     return {"fcnn": make_project(tmp / "fcnn", testing.fcnn_like_graph(seed=0)),
-            "all_ops": make_project(tmp / "all_ops", all_ops_graph(), {"l1": 4096})}
+            "all_ops": make_project(tmp / "all_ops", all_ops_graph(), {"l1": 4096}),
+            # L3: every layer's params streamed and activations spilled in row groups (issue 12)
+            "fcnn_l3": make_project(tmp / "fcnn_l3", testing.fcnn_like_graph(seed=0), {"l2": L3_FCNN_L2})}
 
 
 def test_all_ops_graph_covers_every_layer_kind():
@@ -99,7 +103,7 @@ def test_all_ops_graph_covers_every_layer_kind():
 
 @pytest.mark.parametrize("net,config,xpulp", [
     ("fcnn", "ai_deck", 0), ("fcnn", "ai_deck", 1), ("fcnn", "gapuino_v3", 0), ("fcnn", "gapuino_v3", 1),
-    ("all_ops", "ai_deck", 0), ("all_ops", "ai_deck", 1)])
+    ("all_ops", "ai_deck", 0), ("all_ops", "ai_deck", 1), ("fcnn_l3", "ai_deck", 0), ("fcnn_l3", "ai_deck", 1)])
 def test_project_compiles_against_the_sdk_headers(sdk, projects, net, config, xpulp):
     project = projects[net]
     proc = sdk_make(project, sdk, config, xpulp)
@@ -136,6 +140,31 @@ def test_the_check_fails_on_an_injected_error(sdk, projects, tmp_path, old, new,
     proc = sdk_make(project, sdk, "ai_deck", 0, target="main.o")
     errors = our_diagnostics(proc.stdout + proc.stderr, sdk)
     assert proc.returncode != 0 and any(re.search(message, line) for line in errors), "\n".join(errors)
+
+
+def test_the_l3_project_uses_the_sdk_l3_path(projects):
+    """The pmsis build of an L3 project: the image goes to flash, not into the program; network.c
+    streams and runs row groups; the HyperRAM / flash calls are in the compiled runtime."""
+    project = projects["fcnn_l3"]
+    makefile, network = (project / "Makefile").read_text(), (project / "network.c").read_text()
+    assert "READFS_FILES += l3_image.bin" in makefile and "l3_image.c" not in makefile
+    assert (project / "l3_image.bin").stat().st_size > 0
+    assert "d2d_l3_init()" in network and "l3_run_rows(L, &l3_rows" in network
+    runtime = (project / "runtime/backends/pmsis/d2d_runtime_pmsis.c").read_text()
+    for call in ("pi_hyper_open(", "pi_hyperram_alloc(", "rt_fs_open(", "pi_cl_hyper_read(", "pi_cl_hyper_write("):
+        assert call in runtime
+
+
+def test_the_check_fails_on_a_misspelled_l3_call(sdk, projects, tmp_path):
+    project = tmp_path / "broken_l3"
+    shutil.copytree(projects["fcnn_l3"], project, ignore=shutil.ignore_patterns("build-*"))
+    runtime = project / "runtime/backends/pmsis/d2d_runtime_pmsis.c"
+    text = runtime.read_text()
+    assert text.count("pi_cl_hyper_read(&l3_ram") == 1
+    runtime.write_text(text.replace("pi_cl_hyper_read(&l3_ram", "pi_cl_hyper_rd(&l3_ram"))
+    proc = sdk_make(project, sdk, "ai_deck", 0, target="runtime/backends/pmsis/d2d_runtime_pmsis.o")
+    errors = our_diagnostics(proc.stdout + proc.stderr, sdk)
+    assert proc.returncode != 0 and any("implicit declaration of function 'pi_cl_hyper_rd'" in e for e in errors), errors
 
 
 def test_main_zero_initialises_the_pmsis_structs(projects):
