@@ -47,3 +47,9 @@ def codegen(model: str, out_dir: Path, plan_path: str | None, **target_kwargs) -
     total = sum(len(v) for v in files.values())
     click.echo(f"wrote {out_dir}: {len(files)} files, {total:,} B ({n_layers} layers, {n_tiles} tiles, "
                f"{plan.target['cores']} core(s), L1 tile budget {plan.target['l1']['tile_budget_bytes']:,} B)")
+    streamed = [lp.name for lp in plan.layers if lp.params_home == "l3"]
+    spilled = [b.name for b in plan.l3_buffers if b.kind == "activation"]
+    if streamed or spilled:
+        click.echo(f"L3: {plan.l3_used:,} B: l3_image.bin {plan.l3_image_bytes:,} B (params of {len(streamed)} layer(s) "
+                   f"streamed: {', '.join(streamed)}), {len(spilled)} activation tensor(s) spilled in row groups"
+                   + (f": {', '.join(spilled)}" if spilled else ""))
