@@ -287,3 +287,10 @@ def test_report_without_l3_has_no_l3_columns(monkeypatch, capsys, tmp_path):
     code, text, err = run_cli(monkeypatch, capsys, "report", str(model))
     assert code == 0, err
     assert "L3" not in text and "params" not in text.split("\n\n")[-1].splitlines()[0]
+
+
+def test_target_without_l3_keeps_the_l2_error(tmp_path):
+    target = load_target("gap8", {"l2": "300KiB"})
+    del target["l3"]["l3_l2_bytes_per_cycle"]
+    with pytest.raises(BudgetError, match=r"B over; target 'gap8' has no L3 to stream from \(field 'l3.l3_l2_bytes_per_cycle'"):
+        plan_network(fcnn_graph(), target)

@@ -20,7 +20,7 @@ from d2d_deploy.errors import BudgetError, D2DError
 from d2d_deploy.ir import IntGraph, Layer, layer_macs
 from d2d_deploy.planner import cost
 from d2d_deploy.planner.l1 import buffer_count, l1_terms, l1_usage, scratch
-from d2d_deploy.planner.l2 import plan_l2
+from d2d_deploy.planner.l2 import over_budget_message, plan_l2
 from d2d_deploy.planner.l3 import packed_params_bytes, place_l3
 from d2d_deploy.planner.tiler import AXIS_MULTIPLE, ORDERS, AxisOptions, layer_geometry, make_tiles, search_axes, traffic
 from d2d_deploy.planner.types import L1Usage, L2Buffer, L3Buffer, LayerPlan, NetworkPlan, Tile
@@ -129,9 +129,14 @@ def plan_network(graph: IntGraph, target: dict, use_l3: bool = True) -> NetworkP
         raise err
     for layer, lp in zip(graph.layers, layers):
         lp.params_bytes = packed_params_bytes(graph, layer)
+    l3_keys = ("hyperram_bytes", "l3_l2_bytes_per_cycle", "transfer_setup_cycles")
     l2 = plan_l2(graph, target, layers, check=not use_l3)
     l3_buffers: list[L3Buffer] = []
     if l2.used > l2.capacity:
+        missing = [k for k in l3_keys if k not in target.get("l3", {})]
+        if missing:
+            raise BudgetError(f"{over_budget_message(l2)}; target '{target['name']}' has no L3 to stream from "
+                              f"(field 'l3.{missing[0]}' missing)")
         layers, l2, l3_buffers = place_l3(graph, target, layers, lambda layer, rows: plan_layer(graph, layer, target, ("hwc",), rows))
     cycles = sum(lp.est["cycles"] for lp in layers)
     macs = sum(layer_macs(graph, layer) for layer in graph.layers)
