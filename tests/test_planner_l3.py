@@ -17,6 +17,7 @@ from d2d_deploy.planner.plan import load_plan, plan_network, save_plan
 from d2d_deploy.targets import load_target
 from planner_graphs import GraphBuilder, fcnn_graph, residual_graph, single_layer_graphs
 from random_graphs import KINDS, fcnn_like_graph, random_graph
+from test_codegen_support import quantized_test_network, zoo_names
 from test_planner_target import run_cli
 
 RESERVE = 65536  # gap8.json l2.code_reserve_bytes
@@ -44,7 +45,7 @@ def expected_params(layer) -> int:
 
 
 def fitting_graphs():
-    graphs = {"fcnn": fcnn_graph(), "residual": residual_graph()}
+    graphs = {"fcnn": fcnn_graph(), "fcnn_like": fcnn_like_graph(0), "residual": residual_graph()}
     graphs.update({name: g for name, (g, _) in single_layer_graphs().items()})
     graphs.update({f"random.{kind}": random_graph(kind, 0) for kind in KINDS})
     return graphs
@@ -62,6 +63,17 @@ def test_rule_zero_fitting_plans_unchanged(name):
         assert (lp.params_home, lp.params_l3_offset, lp.params_slot, lp.params_issue_before) == ("l2", -1, -1, -1)
         assert lp.row_groups == [] and lp.l3_est == {}
         assert lp.params_bytes == expected_params(layer)
+
+
+@pytest.mark.parametrize("name", zoo_names())
+def test_rule_zero_test_networks(name):
+    """Every testnets.TEST_NETWORKS network (quantized), default L1 and the 8 KiB of the C rungs."""
+    graph = quantized_test_network(name)
+    for overrides in ({}, {"l1": "8k"}):
+        target = load_target("gap8", overrides)
+        with_l3 = plan_network(graph, target)
+        assert with_l3.to_dict() == plan_network(graph, target, use_l3=False).to_dict()
+        assert with_l3.l3_buffers == [] and all(lp.params_home == "l2" and not lp.row_groups for lp in with_l3.layers)
 
 
 def assert_stream_invariants(graph, plan):
