@@ -127,7 +127,9 @@ void d2d_dma_wait(d2d_dma_job_t *job);
  * d2d_l3_configure: before d2d_l3_init, says what to load: host/rv32 `image` = the image
  *   embedded in the program (l3_image.c), pmsis NULL (the image is the file l3_image.bin of
  *   the flash's read-only file system, image_bytes its size, checked); l3_bytes = the L3 the
- *   plan uses (image + spilled activations).
+ *   plan uses (image + spilled activations); scratch = scratch_bytes of L2 that d2d_l3_init may
+ *   use as it likes (pmsis: the flash -> HyperRAM bounce buffer; network.c passes the arena,
+ *   unused before the first frame, so the start-up needs no L2 beyond the plan's).
  * d2d_l3_init: makes the image readable at L3 address 0 (host/rv32: a block of l3_bytes
  *   holding a copy of the image; pmsis: opens the HyperRAM, allocates l3_bytes, copies the
  *   image from flash). 0, or -1 after printing the reason. On pmsis call it on the FC at
@@ -153,7 +155,8 @@ typedef struct d2d_l3_job {
     uint32_t state; /* host/rv32: issued marker, checked by d2d_l3_wait */
 } d2d_l3_job_t;
 
-void d2d_l3_configure(const uint8_t *image, uint32_t image_bytes, uint32_t l3_bytes);
+void d2d_l3_configure(const uint8_t *image, uint32_t image_bytes, uint32_t l3_bytes, uint8_t *scratch,
+                      uint32_t scratch_bytes);
 int d2d_l3_init(void);
 void d2d_l3_to_l2_async(d2d_l3_job_t *job, void *l2, uint32_t l3_addr, uint32_t bytes);
 void d2d_l2_to_l3_async(d2d_l3_job_t *job, uint32_t l3_addr, const void *l2, uint32_t bytes);

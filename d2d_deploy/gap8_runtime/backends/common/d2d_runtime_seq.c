@@ -270,8 +270,11 @@ static uint8_t *l3_mem;
 static d2d_l3_job_t *l3_outstanding[D2D_L3_MAX_OUTSTANDING];
 static uint32_t n_l3_outstanding;
 
-void d2d_l3_configure(const uint8_t *image, uint32_t image_bytes, uint32_t l3_bytes)
+void d2d_l3_configure(const uint8_t *image, uint32_t image_bytes, uint32_t l3_bytes, uint8_t *scratch,
+                      uint32_t scratch_bytes)
 {
+    (void)scratch; /* the image is in the program: copied directly */
+    (void)scratch_bytes;
     l3_image = image;
     l3_image_bytes = image_bytes;
     l3_size = l3_bytes;

@@ -177,24 +177,28 @@ void d2d_print(const char *fmt, ...)
  * type PI_HYPER_TYPE_RAM, pi_open_from_conf + pi_hyper_open), allocates the plan's L3 bytes
  * (pi_hyperram_alloc: L3 address 0 is that block's start), mounts the file system on the
  * "hyperflash" device (rt_fs_mount), opens l3_image.bin, checks its size against the one
- * the project was generated with, and copies it into HyperRAM through one L2 bounce buffer
- * (rt_fs_read, pi_hyper_write; both blocking). The generated Makefile puts l3_image.bin into
+ * the project was generated with, and copies it into HyperRAM through the scratch L2 given
+ * to d2d_l3_configure (the network's arena; rt_fs_read, pi_hyper_write; both blocking). The generated Makefile puts l3_image.bin into
  * the flash image (READFS_FILES, README.md). The transfers of the network loop are cluster
  * requests (pi_cl_hyper_read / pi_cl_hyper_write, waited with pi_cl_hyper_read_wait /
  * pi_cl_hyper_write_wait) made by the cluster master. Compiled, not run, in this repository
  * (tests/test_gap_sdk.py).
  */
 #define D2D_L3_IMAGE_FILE "l3_image.bin"
-#define D2D_L3_BOUNCE_BYTES 4096u /* L2 bytes of the flash -> HyperRAM copy buffer */
+#define D2D_L3_BOUNCE_MAX 32768u /* bytes of one flash -> HyperRAM step (at most the scratch) */
 
 static struct pi_device l3_ram;
-static uint32_t l3_base, l3_size, l3_image_bytes;
+static uint32_t l3_base, l3_size, l3_image_bytes, l3_bounce_bytes;
+static uint8_t *l3_bounce;
 
-void d2d_l3_configure(const uint8_t *image, uint32_t image_bytes, uint32_t l3_bytes)
+void d2d_l3_configure(const uint8_t *image, uint32_t image_bytes, uint32_t l3_bytes, uint8_t *scratch,
+                      uint32_t scratch_bytes)
 {
     (void)image; /* pmsis: the image is the flash file, not an array in the program */
     l3_image_bytes = image_bytes;
     l3_size = l3_bytes;
+    l3_bounce = scratch;
+    l3_bounce_bytes = scratch_bytes < D2D_L3_BOUNCE_MAX ? scratch_bytes : D2D_L3_BOUNCE_MAX;
 }
 
 static int l3_load_image(void)
@@ -202,9 +206,11 @@ static int l3_load_image(void)
     rt_fs_conf_t fs_conf;
     rt_fs_t *fs;
     rt_file_t *file;
-    uint8_t *bounce;
     uint32_t done = 0;
-    int ok = 0;
+    if (l3_bounce == NULL || l3_bounce_bytes == 0) {
+        printf("d2d_l3_init: no scratch L2 for the flash -> HyperRAM copy (d2d_l3_configure)\n");
+        return -1;
+    }
     rt_fs_conf_init(&fs_conf);
     fs = rt_fs_mount("hyperflash", &fs_conf, NULL);
     if (fs == NULL) {
@@ -218,25 +224,18 @@ static int l3_load_image(void)
         rt_fs_unmount(fs, NULL);
         return -1;
     }
-    bounce = (uint8_t *)pi_l2_malloc(D2D_L3_BOUNCE_BYTES);
-    if (bounce == NULL) {
-        printf("d2d_l3_init: no %u B of L2 for the flash -> HyperRAM copy\n", D2D_L3_BOUNCE_BYTES);
-    } else {
-        while (done < l3_image_bytes) {
-            uint32_t n = l3_image_bytes - done < D2D_L3_BOUNCE_BYTES ? l3_image_bytes - done : D2D_L3_BOUNCE_BYTES;
-            if (rt_fs_read(file, bounce, n, NULL) != (int)n) {
-                printf("d2d_l3_init: short read of %s at byte %lu\n", D2D_L3_IMAGE_FILE, (unsigned long)done);
-                break;
-            }
-            pi_hyper_write(&l3_ram, l3_base + done, bounce, n);
-            done += n;
+    while (done < l3_image_bytes) {
+        uint32_t n = l3_image_bytes - done < l3_bounce_bytes ? l3_image_bytes - done : l3_bounce_bytes;
+        if (rt_fs_read(file, l3_bounce, n, NULL) != (int)n) {
+            printf("d2d_l3_init: short read of %s at byte %lu\n", D2D_L3_IMAGE_FILE, (unsigned long)done);
+            break;
         }
-        ok = done == l3_image_bytes;
-        pi_l2_free(bounce, D2D_L3_BOUNCE_BYTES);
+        pi_hyper_write(&l3_ram, l3_base + done, l3_bounce, n);
+        done += n;
     }
     rt_fs_close(file, NULL);
     rt_fs_unmount(fs, NULL);
-    return ok ? 0 : -1;
+    return done == l3_image_bytes ? 0 : -1;
 }
 
 int d2d_l3_init(void)
