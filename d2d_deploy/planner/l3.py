@@ -129,7 +129,6 @@ class _Placement:
         self.streamed: list[int] = []
         self.slots: dict[int, int] | None = None  # None: alternating
         self.spilled: list[str] = []
-        self.cycles = [lp.est["cycles"] for lp in layers]  # without L3
 
     def slot_bytes(self, slots=None) -> list[int]:
         sizes = [0] * N_SLOTS
@@ -145,12 +144,14 @@ class _Placement:
     def exposed(self, slots, traffic) -> float:
         schedule = stream_schedule(self.streamed, slots)
         streamed = {k: (self.params[k], issue) for k, (_, issue) in schedule.items()}
-        return sum(e for _, _, e in timeline(self.cycles, streamed, traffic, self.target))
+        cycles = [lp.est["cycles"] for lp in self.layers]  # without L3 (l3_cost adds it at the end)
+        return sum(e for _, _, e in timeline(cycles, streamed, traffic, self.target))
 
     def choose_slots(self, prefixes: list[list[int]]) -> L2Plan | None:
         """Among the streamed sets `prefixes` and all their slot assignments, the one that fits L2
         with the fewest exposed copy cycles (then the least L3 traffic, then the smallest slots);
-        sets self.streamed/self.slots and returns its L2 plan, or None if none fits."""
+        sets self.streamed/self.slots and returns its L2 plan, or None (and leaves them) if none fits."""
+        before = self.streamed, self.slots
         traffic = self.traffic()
         ranked = []
         for streamed in prefixes:
@@ -164,6 +165,7 @@ class _Placement:
             l2 = self.l2()
             if l2.used <= l2.capacity:
                 return l2
+        self.streamed, self.slots = before
         return None
 
     def extra_buffers(self) -> list[L2Buffer]:
