@@ -151,6 +151,11 @@ static void stage(d2d_staged_t *st, const d2d_layer_t *L, uint32_t i)
 
 int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf_t *perf)
 {
+    return d2d_exec_tiles(L, tensors, 0, L->n_tiles, perf);
+}
+
+int d2d_exec_tiles(const d2d_layer_t *L, uint8_t *const *tensors, uint32_t first, uint32_t end, d2d_layer_perf_t *perf)
+{
     uint32_t i, t0, slot, leftover = 0;
     d2d_dma_ring_t ring;
     d2d_jobs_t load_jobs[2], store_jobs[2];
@@ -175,9 +180,10 @@ int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf
         set_begin(&ring, &load_jobs[i]);
         set_begin(&ring, &store_jobs[i]);
     }
-    stage(&staged[0], L, 0);
-    issue_loads(&ring, L, &staged[0].t, &staged[0].s, l1, tensors, &load_jobs[0]);
-    for (i = 0; i < L->n_tiles; i++) {
+    stage(&staged[first & 1u], L, first);
+    issue_loads(&ring, L, &staged[first & 1u].t, &staged[first & 1u].s, l1, tensors,
+                &load_jobs[L->buffers == 2 ? (first & 1u) : 0u]);
+    for (i = first; i < end; i++) {
         const d2d_staged_t *cur = &staged[i & 1u];
         d2d_staged_t *next = &staged[(i & 1u) ^ 1u];
         uint32_t set = L->buffers == 2 ? (i & 1u) : 0u;
@@ -187,11 +193,11 @@ int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf
         if (L->buffers == 2) {
             /* double-buffered: the prefetch of tile i+1 and the store of tile i-1 start after
              * the bookkeeping, just before tile i's compute, and run while it computes */
-            if (i + 1 < L->n_tiles) {
+            if (i + 1 < end) {
                 stage(next, L, i + 1);
                 issue_loads(&ring, L, &next->t, &next->s, l1, tensors, &load_jobs[set ^ 1u]);
             }
-            if (i > 0)
+            if (i > first)
                 xfer_out(&ring, &store_jobs[set ^ 1u], out + store_off, l1 + L->l1.y[set ^ 1u], &store_x);
             store_x = cur->s.xout;
             store_off = cur->t.xout_off;
@@ -201,15 +207,14 @@ int d2d_exec_layer(const d2d_layer_t *L, uint8_t *const *tensors, d2d_layer_perf
         perf->kernel += d2d_perf_read() - t0;
         if (L->buffers == 1) {
             xfer_out(&ring, &store_jobs[0], out + cur->t.xout_off, l1 + L->l1.y[0], &cur->s.xout);
-            if (i + 1 < L->n_tiles) {
+            if (i + 1 < end) {
                 stage(next, L, i + 1);
                 issue_loads(&ring, L, &next->t, &next->s, l1, tensors, &load_jobs[0]);
             }
         }
     }
     if (L->buffers == 2) /* the last tile's store */
-        xfer_out(&ring, &store_jobs[(L->n_tiles - 1u) & 1u], out + store_off, l1 + L->l1.y[(L->n_tiles - 1u) & 1u],
-                 &store_x);
+        xfer_out(&ring, &store_jobs[(end - 1u) & 1u], out + store_off, l1 + L->l1.y[(end - 1u) & 1u], &store_x);
     wait_all(&ring, &store_jobs[0]);
     wait_all(&ring, &store_jobs[1]);
     /* Every job has been waited for by now; one that was not (a loop bug) would hold a DMA
