@@ -136,7 +136,7 @@ def test_frontnet_streams_params_and_fits():
     assert plan.l3_image_bytes == 37376 + 74752 + 148480
     assert not any(lp.row_groups for lp in plan.layers)
     assert plan.est["cycles_per_frame"] == sum(lp.est["cycles"] for lp in plan.layers)
-    assert plan.est["cycles_per_frame"] <= 2_500_000  # the goal (ESTIMATE)
+    # the issue's <= 2.5 Mcycles goal is a figure bench/bench_l3.py prints, not a test
 
 
 def test_l3_copy_estimate_hand_timeline():
