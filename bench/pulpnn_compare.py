@@ -3,7 +3,9 @@ one planned tile of each uint8 conv layer, on GVSoC gap8_revc, 8 cores, same L1 
 
 For each conv layer whose output is uint8 with the ReLU range [0, 255] (PULP-NN's
 pulp_nn_bn_quant_u8 is then our requantization exactly): the plan's first tile (its input
-window and padding), random input, the layer's weights / kappa / lambda / shift for the
+window and padding; where that tile plus the bench's second output buffer and PULP-NN's im2col
+buffer overflow the L1 tile budget, the first tile of the layer planned at the largest smaller
+L1 budget that leaves room for them), random input, the layer's weights / kappa / lambda / shift for the
 tile's channels. pulpnn_shim/pulpnn_bench.c runs our d2d_conv2d_u8_s8 / d2d_conv1x1_u8_s8
 and PULP-NN's pulp_nn_conv_Ho_parallel / pulp_nn_pointwise_Ho_parallel on it; both outputs
 are checked against d2d_deploy.sim (conv_acc + requantize); cycles are core 0's over the
@@ -21,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from d2d_deploy import sim
+from d2d_deploy.planner.plan import plan_layer
 from d2d_deploy.verify import gvsoc as verify_gvsoc
 
 SHARED = Path(os.environ.get("D2D_SHARED") or Path(__file__).resolve().parents[1].parent / "shared")
@@ -34,13 +37,37 @@ def _c_array(ctype: str, name: str, values) -> str:
     return f"static const {ctype} {name}[] __attribute__((aligned(4))) = {{{body}}};\n"
 
 
+def _align4(n: int) -> int:
+    return -(-n // 4) * 4
+
+
+def bench_l1_bytes(graph, layer, tile) -> int:
+    """L1 bytes pulpnn_shim/pulpnn_bench.c allocates for a tile (its `total`)."""
+    (h0, h1), (w0, w1), (c0, c1) = tile.in_h, tile.in_w, tile.out_c
+    (oh0, oh1), (ow0, ow1) = tile.out_h, tile.out_w
+    cin, (kh, kw), cout = graph.in_shape(layer)[2], layer.kernel, c1 - c0
+    return (_align4((h1 - h0) * (w1 - w0) * cin) + _align4(cout * kh * kw * cin) + 8 * cout
+            + 2 * _align4((oh1 - oh0) * (ow1 - ow0) * cout) + _align4(2 * 8 * cin * kh * kw))
+
+
+def bench_tile(graph, layer, lp, target: dict):
+    """The layer's first planned tile, re-planned at smaller L1 budgets until the bench's buffers fit."""
+    budget = target["l1"]["tile_budget_bytes"]
+    tile = lp.tiles[0]
+    while bench_l1_bytes(graph, layer, tile) > budget:
+        smaller = bench_l1_bytes(graph, layer, tile) - budget
+        lp = plan_layer(graph, layer, {**target, "l1": {**target["l1"], "tile_budget_bytes": lp.l1.total - smaller}})
+        tile = lp.tiles[0]
+    return tile
+
+
 def cases(graph, plan, seed: int = 0) -> list[dict]:
     rng = np.random.default_rng(seed)
     out = []
     for layer, lp in zip(graph.layers, plan.layers):
         if layer.op != "conv" or (layer.out_lo, layer.out_hi) != (0, 255) or graph.tensor(layer.inputs[0]).dtype != "uint8":
             continue
-        t = lp.tiles[0]
+        t = bench_tile(graph, layer, lp, plan.target)
         (h0, h1), (w0, w1), (c0, c1) = t.in_h, t.in_w, t.out_c
         cin = graph.in_shape(layer)[2]
         x = rng.integers(0, 256, (h1 - h0, w1 - w0, cin), dtype=np.uint8)
