@@ -14,7 +14,6 @@ import re
 from importlib import resources
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -27,7 +26,7 @@ from d2d_deploy.codegen.tile_table import SHAPE_BITS
 from d2d_deploy.onnx_io import write_onnx
 from d2d_deploy.planner.plan import plan_network
 from d2d_deploy.targets import load_target
-from test_codegen_support import assert_exact, frames, make_project, run_and_compare
+from test_codegen_support import assert_exact, copy_project, frames, make_project, run_and_compare, verify_host
 from test_gap_sdk import all_ops_graph
 
 L1_8K = 8 * 1024
@@ -57,7 +56,7 @@ def fcnn_project(workdir, fcnn) -> Path:
 
 
 def _patched(src: Path, dst: Path, file: str, old: str, new: str, count: int = 1) -> Path:
-    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("build-*"))
+    copy_project(src, dst)
     text = (dst / file).read_text()
     assert text.count(old) == count, f"{file}: {old!r} found {text.count(old)} times"
     (dst / file).write_text(text.replace(old, new))
@@ -65,8 +64,7 @@ def _patched(src: Path, dst: Path, file: str, old: str, new: str, count: int = 1
 
 
 def _verify_host(onnx: Path, project: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "d2d_deploy", "verify", str(onnx), "--build", str(project),
-                           "--backend", "host", "--inputs", "2"], capture_output=True, text=True)
+    return verify_host(onnx, project, inputs=2)
 
 
 def _first_bad_layer(proc: subprocess.CompletedProcess) -> str:
@@ -128,7 +126,7 @@ def test_a_prefetch_into_the_slot_being_read_fails_at_that_layer(workdir, fcnn, 
     assert src.layer.name == "conv3" and src.plan.l1.buffers == 2
     assert src.tiles[0].in_slot == 0 and src.tiles[1].in_slot == 1 and src.tiles[1].load_in == 1
     project = workdir / "prefetch_clash"
-    shutil.copytree(fcnn_project, project, ignore=shutil.ignore_patterns("build-*"))
+    copy_project(fcnn_project, project)
     lines = (project / "layer_02_conv3.c").read_text().splitlines(keepends=True)
     row = next(i for i, line in enumerate(lines) if line.startswith("static const d2d_tile_t tiles[")) + 2  # tile 1
     fields = re.match(r"(    \{\d+, \d+, \d+, )(\d+)(\},.*)", lines[row], re.S)

@@ -8,6 +8,8 @@ network-specific files. Everything else goes through the same code paths as the 
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +28,18 @@ def make_project(out: Path, graph, overrides: dict | None = None, model_name: st
     plan = plan_network(graph, load_target("gap8", overrides or {}))
     write_project(out, generate(graph, plan, model_name=model_name))
     return out
+
+
+def copy_project(src: Path, dst: Path) -> Path:
+    """A copy of a generated project without its builds (to edit its C for a fault test)."""
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("build-*"))
+    return dst
+
+
+def verify_host(onnx: Path, project: Path, inputs: int) -> subprocess.CompletedProcess:
+    """`d2d-deploy verify --backend host` of a built project, as the user runs it."""
+    return subprocess.run([sys.executable, "-m", "d2d_deploy", "verify", str(onnx), "--build", str(project),
+                           "--backend", "host", "--inputs", str(inputs)], capture_output=True, text=True)
 
 
 def build_shared(project: Path, backend: str) -> Path:

@@ -24,7 +24,7 @@ import pytest
 
 import random_graphs as testing
 from rungs import rung_unavailable
-from test_codegen_support import assert_exact, frames, run_and_compare
+from test_codegen_support import assert_exact, copy_project, frames, make_project, run_and_compare, verify_host
 from testnets import OVER_L2_NETWORKS
 from d2d_deploy import quantize
 from d2d_deploy.codegen.emit import generate
@@ -65,11 +65,6 @@ def _plan(graph, overrides=None):
     return plan_network(graph, load_target("gap8", overrides or {}))
 
 
-def _project(out: Path, graph, overrides=None) -> Path:
-    write_project(out, generate(graph, _plan(graph, overrides)))
-    return out
-
-
 def _need_rv32(backend):
     if backend == "rv32":
         for tool in ("riscv64-unknown-elf-gcc", "qemu-system-riscv32"):
@@ -97,7 +92,7 @@ def test_over_l2_bit_exact(request, workdir, name, backend, overrides, spills):
     _need_rv32(backend)
     graph = _graph(request, name)
     tag = "_".join(f"{k}{v}" for k, v in overrides.items())
-    project = _project(workdir / f"{name}_{backend}_{tag}", graph, overrides)
+    project = make_project(workdir / f"{name}_{backend}_{tag}", graph, overrides)
     streamed = json.loads((project / "manifest.json").read_text())["l3"]["streamed_layers"]
     network_c = (project / "network.c").read_text()
     assert streamed and "d2d_l3_wait" in network_c
@@ -110,7 +105,7 @@ def test_over_l2_bit_exact(request, workdir, name, backend, overrides, spills):
 
 def test_random_completion_order_is_bit_exact(workdir, frontnet, monkeypatch):
     monkeypatch.setenv("D2D_DMA_RANDOM_SEED", "12")
-    project = _project(workdir / "frontnet_random", frontnet, {"l2": SMALL_L2["frontnet"]})
+    project = make_project(workdir / "frontnet_random", frontnet, {"l2": SMALL_L2["frontnet"]})
     report, result = run_and_compare(project, "host", frontnet, frames(frontnet, 2, seed=2))
     assert "complete in random order (seed 12)" in result.log
     assert_exact(report)
@@ -168,7 +163,7 @@ def frontnet_onnx(workdir, frontnet) -> Path:
 
 @pytest.fixture(scope="module")
 def frontnet_project(workdir, frontnet) -> Path:
-    return _project(workdir / "frontnet_faults", frontnet, {"l2": SMALL_L2["frontnet"]})
+    return make_project(workdir / "frontnet_faults", frontnet, {"l2": SMALL_L2["frontnet"]})
 
 
 def _slot_clash(plan):
@@ -180,13 +175,7 @@ def _slot_clash(plan):
 
 
 def _verify_host(onnx: Path, project: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "d2d_deploy", "verify", str(onnx), "--build", str(project),
-                           "--backend", "host", "--inputs", "1"], capture_output=True, text=True)
-
-
-def _copy(src: Path, dst: Path) -> Path:
-    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("build-*"))
-    return dst
+    return verify_host(onnx, project, inputs=1)
 
 
 def _fails_at(proc, layer: str) -> None:
@@ -207,7 +196,7 @@ def test_a_removed_l3_wait_fails_at_that_layer(workdir, frontnet, frontnet_onnx,
     """The last streamed layer runs without waiting for its copy: it reads the poison."""
     last = [layer.name for layer, lp in zip(frontnet.layers, _plan(frontnet, {"l2": SMALL_L2["frontnet"]}).layers)
             if lp.params_home == "l3"][-1]
-    project = _copy(frontnet_project, workdir / "no_l3_wait")
+    project = copy_project(frontnet_project, workdir / "no_l3_wait")
     text = (project / "network.c").read_text()
     wait = "    d2d_l3_wait(&l3_jobs[l3_stream_of[i]]);\n"
     assert text.count(wait) == 1
@@ -221,7 +210,7 @@ def test_a_prefetch_into_the_slot_still_in_use_is_caught(workdir, frontnet, fron
     slot while that layer's own copy is still in flight (and that layer then reads it)."""
     plan = _plan(frontnet, {"l2": SMALL_L2["frontnet"]})
     first, second = _slot_clash(plan)
-    project = _copy(frontnet_project, workdir / "l3_prefetch_clash")
+    project = copy_project(frontnet_project, workdir / "l3_prefetch_clash")
     text = (project / "network.c").read_text()
     row = f"    {{ {second}u, {plan.layers[second].params_issue_before}u, "
     assert text.count(row) == 1
@@ -237,7 +226,7 @@ def test_a_removed_row_group_load_wait_fails_at_that_layer(workdir, frontnet, fr
     plan = _plan(frontnet, {"l2": SMALL_L2["frontnet"]})
     spilled = {b.name for b in plan.l3_buffers if b.kind == "activation"}
     reader = next(layer.name for layer in frontnet.layers if set(layer.inputs) & spilled)
-    project = _copy(frontnet_project, workdir / "no_rows_wait")
+    project = copy_project(frontnet_project, workdir / "no_rows_wait")
     text = (project / "network.c").read_text()
     wait = "        rows_wait(R, load[slot]);\n"
     assert text.count(wait) == 1
