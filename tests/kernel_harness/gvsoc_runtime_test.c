@@ -54,9 +54,29 @@ static void barrier_rounds(void *arg)
     }
 }
 
+/* rows x CHUNK bytes `stride` apart in L2 (src) -> packed in L1 (tile) -> back to L2 (dst):
+ * every row arrives, and the gap between rows of dst stays untouched. */
+static int dma_2d_round_trip(uint8_t *tile, const uint8_t *src, uint8_t *dst, uint32_t rows, uint32_t stride)
+{
+    d2d_dma_job_t job;
+    d2d_dma_l2_to_l1_2d_async(&job, tile, src, rows, CHUNK, stride);
+    d2d_dma_wait(&job);
+    for (uint32_t r = 0; r < rows; r++)
+        CHECK(memcmp(tile + r * CHUNK, src + r * stride, CHUNK) == 0);
+    memset(dst, 0xee, (rows - 1) * stride + CHUNK);
+    d2d_dma_l1_to_l2_2d_async(&job, dst, tile, rows, CHUNK, stride);
+    d2d_dma_wait(&job);
+    for (uint32_t r = 0; r < rows; r++) {
+        CHECK(memcmp(dst + r * stride, src + r * stride, CHUNK) == 0);
+        if (r + 1 < rows)
+            CHECK(dst[r * stride + CHUNK] == 0xee);
+    }
+    return 0;
+}
+
 static int test_ok(void)
 {
-    d2d_dma_job_t job, many[JOBS];
+    d2d_dma_job_t many[JOBS];
     uint8_t *l1;
     uint32_t t0 = d2d_perf_read();
     d2d_runtime_init();
@@ -69,38 +89,15 @@ static int test_ok(void)
         d2d_team_fork(n, barrier_rounds, NULL);
         CHECK(bad == 0);
     }
-    /* 2D: ROWS rows of CHUNK bytes, STRIDE apart in L2, packed in L1; and back */
+    /* 2D: ROWS rows of CHUNK bytes, STRIDE apart in L2, packed in L1; and back. Then with an
+     * L2 stride mchan's 2D command cannot hold (pushed row by row) */
     for (uint32_t i = 0; i < sizeof l2_src; i++)
         l2_src[i] = (uint8_t)(i * 7u + 3u);
-    uint8_t *tile = l1 + 64;
-    d2d_dma_l2_to_l1_2d_async(&job, tile, l2_src, ROWS, CHUNK, STRIDE);
-    d2d_dma_wait(&job);
-    for (uint32_t r = 0; r < ROWS; r++)
-        CHECK(memcmp(tile + r * CHUNK, l2_src + r * STRIDE, CHUNK) == 0);
-    memset(l2_dst, 0xee, sizeof l2_dst);
-    d2d_dma_l1_to_l2_2d_async(&job, l2_dst, tile, ROWS, CHUNK, STRIDE);
-    d2d_dma_wait(&job);
-    for (uint32_t r = 0; r < ROWS; r++) {
-        CHECK(memcmp(l2_dst + r * STRIDE, l2_src + r * STRIDE, CHUNK) == 0);
-        if (r + 1 < ROWS)
-            CHECK(l2_dst[r * STRIDE + CHUNK] == 0xee); /* the gap between rows is untouched */
-    }
-    /* 2D with an L2 stride mchan's 2D command cannot hold; the gap between rows untouched */
+    CHECK(dma_2d_round_trip(l1 + 64, l2_src, l2_dst, ROWS, STRIDE) == 0);
     for (uint32_t r = 0; r < WIDE_ROWS; r++)
         for (uint32_t k = 0; k < CHUNK; k++)
             l2_wide_src[r * WIDE_STRIDE + k] = (uint8_t)(r * 31u + k * 5u + 1u);
-    d2d_dma_l2_to_l1_2d_async(&job, tile, l2_wide_src, WIDE_ROWS, CHUNK, WIDE_STRIDE);
-    d2d_dma_wait(&job);
-    for (uint32_t r = 0; r < WIDE_ROWS; r++)
-        CHECK(memcmp(tile + r * CHUNK, l2_wide_src + r * WIDE_STRIDE, CHUNK) == 0);
-    memset(l2_wide_dst, 0xee, sizeof l2_wide_dst);
-    d2d_dma_l1_to_l2_2d_async(&job, l2_wide_dst, tile, WIDE_ROWS, CHUNK, WIDE_STRIDE);
-    d2d_dma_wait(&job);
-    for (uint32_t r = 0; r < WIDE_ROWS; r++) {
-        CHECK(memcmp(l2_wide_dst + r * WIDE_STRIDE, l2_wide_src + r * WIDE_STRIDE, CHUNK) == 0);
-        if (r + 1 < WIDE_ROWS)
-            CHECK(l2_wide_dst[r * WIDE_STRIDE + CHUNK] == 0xee);
-    }
+    CHECK(dma_2d_round_trip(l1 + 64, l2_wide_src, l2_wide_dst, WIDE_ROWS, WIDE_STRIDE) == 0);
     /* more jobs in flight than counters */
     for (uint32_t k = 0; k < JOBS; k++) {
         memset(l1 + 1024 + 16 * k, (int)k, 16);
