@@ -44,7 +44,6 @@ FIT = [("fcnn 96px w0.5", lambda: testing.fcnn_like_graph(seed=1, input_size=96,
        ("conv3x3_s1", lambda: testing.random_graph("conv3x3_s1", seed=11)),
        ("conv3x3_s2", lambda: testing.random_graph("conv3x3_s2", seed=12)),
        ("pointwise", lambda: testing.random_graph("pointwise", seed=13))]
-PATHS = ("plane", "simd", "scalar")  # cost.conv_path: one scale each
 HELD_OUT = [("fcnn 160px w1 (the FCNN's shapes)", lambda: testing.fcnn_like_graph(seed=0)),
             ("conv5x5", lambda: testing.random_graph("conv5x5", seed=14)),
             ("int8_act", lambda: testing.random_graph("int8_act", seed=15))]
@@ -81,7 +80,7 @@ def write_fit(coef, n_fit: int) -> Path:
         text = text[:text.index('"cost_fit"')].rstrip().rstrip(",") + "\n}"
     fit = {"source": f"bench/fit_cost_gvsoc.py --write: least squares on {n_fit} conv layers measured on GVSoC "
                      f"gap8_revc ({', '.join(n for n, _ in FIT)}); held-out error printed by the same script",
-           "conv_scale": {p: round(float(a), 3) for p, a in zip(PATHS, coef)},
+           "conv_scale": {p: round(float(a), 3) for p, a in zip(cost.CONV_PATHS, coef)},
            "conv_per_tile_cycles": int(round(float(coef[3]))), "conv_per_layer_cycles": int(round(float(coef[4])))}
     body = text.rstrip()[:-1].rstrip()  # without the closing brace
     text = f'{body},\n  "cost_fit": {json.dumps(fit)}\n}}\n'
@@ -99,20 +98,20 @@ def main() -> int:
         fit_rows = [r for name, make in FIT for r in measure(name, make(), Path(tmp))]
         held_rows = [r for name, make in HELD_OUT for r in measure(name, make(), Path(tmp))]
     def features(r):
-        return [r["model_compute_cycles"] * (r["path"] == p) for p in PATHS] + [r["tiles"], 1.0]
+        return [r["model_compute_cycles"] * (r["path"] == p) for p in cost.CONV_PATHS] + [r["tiles"], 1.0]
 
     x = np.array([features(r) for r in fit_rows])
     y = np.array([r["measured_cycles"] - r["dma_exposed_cycles"] for r in fit_rows])
     measured = np.array([r["measured_cycles"] for r in fit_rows])
     coef, *_ = np.linalg.lstsq(x / measured[:, None], y / measured, rcond=None)
     print(f"fitted on {len(fit_rows)} conv layers of: {', '.join(n for n, _ in FIT)}")
-    scales = " / ".join(f"{p} {a:.3f}" for p, a in zip(PATHS, coef))
+    scales = " / ".join(f"{p} {a:.3f}" for p, a in zip(cost.CONV_PATHS, coef))
     print(f"GVSoC gap8_revc cycles = [{scales}] x kernel-model compute cycles (by conv path) + "
           f"{coef[3]:,.0f} x tiles + {coef[4]:,.0f}")
     print(f"planned with {'the cost_fit in force' if 'cost_fit' in load_target('gap8') else 'no cost_fit'}; "
           "est = the planner's ESTIMATE of the layer")
     print(f"{'set':<9}{'graph':<36}{'layer':<10}{'measured':>11}{'estimate':>11}{'err':>8}{'fitted':>11}{'err':>8}")
-    result = {"coef": {**{f"scale_{p}": a for p, a in zip(PATHS, coef)}, "per_tile": coef[3], "per_layer": coef[4]},
+    result = {"coef": {**{f"scale_{p}": a for p, a in zip(cost.CONV_PATHS, coef)}, "per_tile": coef[3], "per_layer": coef[4]},
               "rows": []}
     for label, rows in (("fit", fit_rows), ("held-out", held_rows)):
         errs = []

@@ -72,6 +72,18 @@ def test_target_from_file_and_bad_files(tmp_path):
         load_target("nosuch")
 
 
+@pytest.mark.parametrize("edit, field", [(lambda f: f["conv_scale"].pop("scalar"), "cost_fit.conv_scale.scalar"),
+                                         (lambda f: f.update(conv_per_tile_cycles="many"), "cost_fit.conv_per_tile_cycles"),
+                                         (lambda f: f.pop("conv_scale"), "cost_fit.conv_scale.plane")])
+def test_incomplete_cost_fit_names_the_field(tmp_path, edit, field):
+    raw = json.loads(resources.files("d2d_deploy.targets").joinpath("gap8.json").read_text())
+    edit(raw["cost_fit"])
+    path = tmp_path / "fit.json"
+    path.write_text(json.dumps(raw))
+    with pytest.raises(TargetError, match=f"fit.json': field '{field}' missing or not a number"):
+        load_target(str(path))
+
+
 @pytest.mark.parametrize("args, needle", [(["--l1", "8x"], "--l1"), (["--cores", "9"], "--cores"),
                                           (["--op-point", "turbo"], "--op-point"), (["--l2", "1k"], "--l2"),
                                           (["--target", "nosuch"], "--target"), (["--cores", "two"], "--cores")])

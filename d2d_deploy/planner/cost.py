@@ -154,6 +154,9 @@ def dma_cycles(traffic: dict, target: dict):
             + traffic["bursts"] * dma["burst_overhead_cycles"])
 
 
+CONV_PATHS = ("plane", "simd", "scalar")  # conv_path's values: one calibration scale each
+
+
 def conv_path(geom: LayerGeometry) -> str:
     """Which kernel path a conv layer's interior takes: "plane" (single input channel, 3x3 s1),
     "simd" (window rows and output channels in whole words: the Xpulp block loop) or "scalar"

@@ -83,7 +83,25 @@ def _read_target_file(name_or_path: str) -> tuple[dict, str]:
     for key in ("total_bytes", "code_reserve_bytes"):
         if key not in data["l2"]:
             raise TargetError(f"target file '{source}': field 'l2.{key}' missing")
+    if "cost_fit" in data:
+        _check_cost_fit(data["cost_fit"], source)
     return data, source
+
+
+def _check_cost_fit(fit, source: str) -> None:
+    """The optional GVSoC calibration (planner/cost.py calibration) must be complete and numeric."""
+    from d2d_deploy.planner.cost import CONV_PATHS
+
+    def number(d, key):
+        value = d.get(key) if isinstance(d, dict) else None
+        return not isinstance(value, bool) and isinstance(value, (int, float)) and value >= 0
+
+    scales = fit.get("conv_scale") if isinstance(fit, dict) else None
+    checks = [(f"conv_scale.{p}", number(scales, p)) for p in CONV_PATHS]
+    checks += [(key, number(fit, key)) for key in ("conv_per_tile_cycles", "conv_per_layer_cycles")]
+    for name, ok in checks:
+        if not ok:
+            raise TargetError(f"target file '{source}': field 'cost_fit.{name}' missing or not a number >= 0")
 
 
 def load_target(name_or_path: str = "gap8", overrides: dict[str, Any] | None = None) -> dict:
