@@ -29,6 +29,8 @@
  *                           3 muls first, so no p.addN waits on the mul just before it)
  *  D2D_HWLOOP_CONV4X3(...)  two nested lp.setup loops: a 4-channel x 3-pixel block of the
  *                           general conv over all window rows (see below)
+ *  D2D_CONV4X4_DEFINE(...)  defines a function: 4-channel x 4-pixel blocks of the general conv,
+ *                           window, requantization and word stores (see below)
  *  D2D_HWLOOP_C1X2(...)     lp.setup loop over output channels, each 2 outputs of a 3x3
  *                           single-input-channel window, requantized and stored (conv1's loop)
  *  D2D_HWLOOP_C1X4(...)     the same for 4 pixels (conv1's interior)
@@ -36,6 +38,7 @@
 #ifndef D2D_XPULP_H
 #define D2D_XPULP_H
 
+#include <stddef.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -382,6 +385,213 @@ D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
             p0_ += (xj); p1_ += (xj); p2_ += (xj);                                       \
         }                                                                                \
     } while (0)
+#endif
+
+/* d2d_conv4x4_t and D2D_CONV4X4_DEFINE(name, sgn, lo0): the general conv's 4-channel x
+ * 4-pixel blocks, whole window, requantization and stores included. One call runs `blocks`
+ * blocks of one output row, each 4 pixels on from the one before: `groups` groups of 4 output
+ * channels of the first block (from the channel x, o, w, kappa, lambda point at), then all
+ * `groups_full` groups (from channel 0) of each further block, `groups_last` of the last one.
+ * A block's 4 pixels are x_step input bytes apart and their windows unclipped; every pointer,
+ * step and jump is a multiple of 4 bytes, and out_c (o_step) too, so each pixel's 4 output
+ * channels are one word. Per group of channels c0..c0+3 and pixels p = 0..3:
+ *     a[c][p] = sum over `rows` segments of `words` words of sdot(x word of pixel p, w word of
+ *               channel c)           (activations int8 if sgn, else uint8; weights int8)
+ *     byte c - c0 of the word at o + p * o_step = clamp((kappa[c] * a[c][p] + lambda[c]) >> shift,
+ *               lo, hi)              (ir.py requantization; lo0: lo is 0)
+ * The struct is the call's working state (the routine updates the fields marked so); the
+ * rest are the layer's constants, at fixed offsets (the asm reads them by offset).
+ * On Debian's GCC the function is one assembly routine using all 30 allocatable registers
+ * (16 accumulators, 4 activation and 2 weight words, the x, w and o pointers, x's and w's
+ * steps, the struct pointer; the callee-saved ones, gp and tp saved and restored; nothing else
+ * runs on a cluster core meanwhile, no interrupts): two nested hardware loops whose body is
+ * 8 p.lw with register post-increment (x by x_step, x_step, x_step, x_back; w by K, K, K,
+ * w_back) and 16 pv.sdot*, every word loaded 2+ instructions before its first use; then per
+ * channel 1 lw of kappa and of lambda, 4 mul, 4 p.addN, 4 clamps; per pixel pv.packhi.b +
+ * pv.packlo.b and one p.sw with register post-increment. Elsewhere: the same in C. */
+typedef struct d2d_conv4x4 {
+    const uint8_t *x;      /*   0: pixel 0's first window word of the current block (updated) */
+    uint8_t *o;            /*   4: pixel 0's output at the current group (updated) */
+    const int8_t *w;       /*   8: weight row of the current group's first channel (updated) */
+    const int32_t *kappa;  /*  12: kappa of that channel (updated) */
+    const int32_t *lambda; /*  16: lambda likewise (updated) */
+    int32_t groups;        /*  20: groups of the current block left (updated; >= 1 on entry) */
+    int32_t x_step;        /*  24: input bytes from one pixel's window to the next pixel's */
+    int32_t x_back;        /*  28: 4 - 3 * x_step */
+    int32_t K;             /*  32: weight row bytes (= rows * words * 4) */
+    int32_t w_back;        /*  36: 4 - 3 * K */
+    int32_t words;         /*  40: words per window row (>= 1) */
+    int32_t rows;          /*  44: window rows (>= 1) */
+    int32_t x_jump;        /*  48: input bytes from the end of a window row to the next row's start */
+    int32_t x_rewind;      /*  52: -(rows * (4 * words + x_jump)) */
+    int32_t w_next;        /*  56: 3 * K (after a window w is one row on) */
+    int32_t o_step;        /*  60: output pixel stride (out_c bytes) */
+    int32_t shift;         /*  64: 0..31 */
+    int32_t lo, hi;        /*  68, 72: the clamp */
+    int32_t o_back;        /*  76: 4 - 3 * o_step */
+    int32_t blocks;        /*  80: blocks left, the current one included (updated; >= 1 on entry) */
+    int32_t groups_full;   /*  84: groups of a block after the first */
+    int32_t groups_last;   /*  88: groups of the last block (when blocks > 1 on entry) */
+    int32_t x_next;        /*  92: 4 * x_step */
+    int32_t o_next;        /*  96: 3 * o_step (o after a block's last group -> next block's) */
+    const int8_t *w0;      /* 100: weights, kappa and lambda of channel 0 */
+    const int32_t *kappa0; /* 104 */
+    const int32_t *lambda0; /* 108 */
+} d2d_conv4x4_t;
+
+#if defined(D2D_XPULP_IMPL_INSN)
+/* the asm's field offsets */
+typedef char d2d_conv4x4_offsets_ok[(offsetof(d2d_conv4x4_t, groups) == 20 && offsetof(d2d_conv4x4_t, x_jump) == 48
+                                     && offsetof(d2d_conv4x4_t, o_back) == 76
+                                     && offsetof(d2d_conv4x4_t, lambda0) == 108) ? 1 : -1];
+/* the 4 accumulators of channel c (pixels 0..3): s0-s3, s4-s7, s8-s11, t3-t6; kappa a5,
+ * lambda a6, shift a3, hi a4, lo gp */
+#define D2D_XPULP_C4_REQ(a, b, c, d, off, clamp)                                         \
+    "lw a5, " off "(a1)\n\tlw a6, " off "(a2)\n\t"                                       \
+    "mul " a ", " a ", a5\n\tmul " b ", " b ", a5\n\tmul " c ", " c ", a5\n\tmul " d ", " d ", a5\n\t" \
+    ".insn r 0x5b, 2, 0x20, " a ", a6, a3\n\t.insn r 0x5b, 2, 0x20, " b ", a6, a3\n\t"   \
+    ".insn r 0x5b, 2, 0x20, " c ", a6, a3\n\t.insn r 0x5b, 2, 0x20, " d ", a6, a3\n\t"   \
+    clamp(a) clamp(b) clamp(c) clamp(d)
+/* p.clipu rd, rd, hi; p.max rd, rd, lo + p.min rd, rd, hi (gp holds lo, w_back reloaded after) */
+#define D2D_XPULP_C4_CLIPU(r) ".insn r 0x33, 6, 0x0a, " r ", " r ", a4\n\t"
+#define D2D_XPULP_C4_MAXMIN(r) ".insn r 0x33, 6, 0x02, " r ", " r ", gp\n\t.insn r 0x33, 4, 0x02, " r ", " r ", a4\n\t"
+#define D2D_XPULP_C4_LO_0 "lw gp, 68(a0)\n\t"
+#define D2D_XPULP_C4_LO_1 ""
+#define D2D_XPULP_C4_WBACK_0 "lw gp, 36(a0)\n\t"
+#define D2D_XPULP_C4_WBACK_1 ""
+/* pv.packhi.b rd, rs1, rs2: rd = rs1.b0 << 24 | rs2.b0 << 16 | rd.h0 (funct7 1101100);
+ * pv.packlo.b: rd = rd.h1 << 16 | rs1.b0 << 8 | rs2.b0 (funct7 1110000);
+ * p.sw rs2, rs3(rs1!): rs3 in the rd field, 0000000 rs2 rs1 110 rs3 0101011 (o in tp) */
+#define D2D_XPULP_C4_STORE(c3, c2, c1, c0, inc)                                          \
+    ".insn r 0x57, 1, 0x6c, " c3 ", " c3 ", " c2 "\n\t"                                   \
+    ".insn r 0x57, 1, 0x70, " c3 ", " c1 ", " c0 "\n\t"                                   \
+    ".insn r 0x2b, 6, 0, " inc ", tp, " c3 "\n\t"
+#define D2D_XPULP_C4_SDOT4(f7, c0, c1, c2, c3, w)                                        \
+    ".insn r 0x57, 1, " f7 ", " c0 ", a1, " w "\n\t.insn r 0x57, 1, " f7 ", " c1 ", a2, " w "\n\t" \
+    ".insn r 0x57, 1, " f7 ", " c2 ", a3, " w "\n\t.insn r 0x57, 1, " f7 ", " c3 ", a4, " w "\n\t"
+/* Registers: x a7, w t0, o tp, x_step t1, x_back t2, K ra, w_back gp, the struct a0.
+ * lp.setup L, rs1, uimm: uimm = (address of the loop's last instruction - the lp.setup's) / 2:
+ * 48 for the inner body of 24, 56 for the outer one (the inner lp.setup, 24, 3 at the row end).
+ * p.lw rd, rs2(rs1!): 0010000 rs2 rs1 111 rd 0001011. */
+#define D2D_XPULP_CONV4X4_ASM(name, f7, clamp, load_lo, reload_wback)                   \
+    __asm__(".text\n\t.balign 4\n\t.globl " name "\n\t.type " name ", @function\n"        \
+            name ":\n\t"                                                                 \
+            ".option push\n\t.option norvc\n\t"                                          \
+            "addi sp, sp, -64\n\t"                                                       \
+            "sw s0, 0(sp)\n\tsw s1, 4(sp)\n\tsw s2, 8(sp)\n\tsw s3, 12(sp)\n\t"          \
+            "sw s4, 16(sp)\n\tsw s5, 20(sp)\n\tsw s6, 24(sp)\n\tsw s7, 28(sp)\n\t"        \
+            "sw s8, 32(sp)\n\tsw s9, 36(sp)\n\tsw s10, 40(sp)\n\tsw s11, 44(sp)\n\t"      \
+            "sw ra, 48(sp)\n\tsw gp, 52(sp)\n\tsw tp, 56(sp)\n\t"                        \
+            "lw a7, 0(a0)\n\tlw tp, 4(a0)\n\tlw t0, 8(a0)\n\tlw t1, 24(a0)\n\t"           \
+            "lw t2, 28(a0)\n\tlw ra, 32(a0)\n\tlw gp, 36(a0)\n"                          \
+            "1:\n\t"                                                                     \
+            "lw a1, 44(a0)\n\tlw a2, 40(a0)\n\t"                                         \
+            "li s0, 0\n\tli s1, 0\n\tli s2, 0\n\tli s3, 0\n\tli s4, 0\n\tli s5, 0\n\t"    \
+            "li s6, 0\n\tli s7, 0\n\tli s8, 0\n\tli s9, 0\n\tli s10, 0\n\tli s11, 0\n\t"  \
+            "li t3, 0\n\tli t4, 0\n\tli t5, 0\n\tli t6, 0\n\t"                            \
+            ".insn i 0x7b, 4, x1, a1, 56\n\t"                                            \
+            ".insn i 0x7b, 4, x0, a2, 48\n\t"                                            \
+            ".insn r 0x0b, 7, 0x10, a5, t0, ra\n\t"                                      \
+            ".insn r 0x0b, 7, 0x10, a1, a7, t1\n\t"                                      \
+            ".insn r 0x0b, 7, 0x10, a2, a7, t1\n\t"                                      \
+            ".insn r 0x0b, 7, 0x10, a3, a7, t1\n\t"                                      \
+            ".insn r 0x0b, 7, 0x10, a4, a7, t2\n\t"                                      \
+            ".insn r 0x57, 1, " f7 ", s0, a1, a5\n\t.insn r 0x57, 1, " f7 ", s1, a2, a5\n\t" \
+            ".insn r 0x0b, 7, 0x10, a6, t0, ra\n\t"                                      \
+            ".insn r 0x57, 1, " f7 ", s2, a3, a5\n\t.insn r 0x57, 1, " f7 ", s3, a4, a5\n\t" \
+            ".insn r 0x0b, 7, 0x10, a5, t0, ra\n\t"                                      \
+            D2D_XPULP_C4_SDOT4(f7, "s4", "s5", "s6", "s7", "a6")                         \
+            ".insn r 0x0b, 7, 0x10, a6, t0, gp\n\t"                                      \
+            D2D_XPULP_C4_SDOT4(f7, "s8", "s9", "s10", "s11", "a5")                       \
+            D2D_XPULP_C4_SDOT4(f7, "t3", "t4", "t5", "t6", "a6")                         \
+            "lw a1, 48(a0)\n\tlw a2, 40(a0)\n\tadd a7, a7, a1\n\t"                       \
+            "lw a1, 52(a0)\n\tlw a2, 56(a0)\n\tlw a3, 64(a0)\n\t"                        \
+            "add a7, a7, a1\n\tadd t0, t0, a2\n\t"                                       \
+            "lw a1, 12(a0)\n\tlw a2, 16(a0)\n\tlw a4, 72(a0)\n\t" load_lo                 \
+            D2D_XPULP_C4_REQ("s0", "s1", "s2", "s3", "0", clamp)                        \
+            D2D_XPULP_C4_REQ("s4", "s5", "s6", "s7", "4", clamp)                        \
+            D2D_XPULP_C4_REQ("s8", "s9", "s10", "s11", "8", clamp)                      \
+            D2D_XPULP_C4_REQ("t3", "t4", "t5", "t6", "12", clamp)                       \
+            reload_wback                                                                 \
+            "addi a1, a1, 16\n\taddi a2, a2, 16\n\tlw a5, 60(a0)\n\tlw a6, 76(a0)\n\t"    \
+            "sw a1, 12(a0)\n\tsw a2, 16(a0)\n\t"                                         \
+            D2D_XPULP_C4_STORE("t3", "s8", "s4", "s0", "a5")                            \
+            D2D_XPULP_C4_STORE("t4", "s9", "s5", "s1", "a5")                            \
+            D2D_XPULP_C4_STORE("t5", "s10", "s6", "s2", "a5")                           \
+            D2D_XPULP_C4_STORE("t6", "s11", "s7", "s3", "a6")                           \
+            "lw a1, 20(a0)\n\taddi a1, a1, -1\n\tsw a1, 20(a0)\n\tbnez a1, 1b\n\t"        \
+            "lw a1, 80(a0)\n\tlw a2, 84(a0)\n\tlw a3, 92(a0)\n\taddi a1, a1, -1\n\t"      \
+            "sw a1, 80(a0)\n\tbeqz a1, 2f\n\t"                                           \
+            "li a4, 1\n\tbne a1, a4, 3f\n\tlw a2, 88(a0)\n"                               \
+            "3:\n\t"                                                                     \
+            "sw a2, 20(a0)\n\tadd a7, a7, a3\n\tlw a3, 96(a0)\n\tlw t0, 100(a0)\n\t"       \
+            "lw a1, 104(a0)\n\tlw a2, 108(a0)\n\tadd tp, tp, a3\n\t"                       \
+            "sw a1, 12(a0)\n\tsw a2, 16(a0)\n\tj 1b\n"                                    \
+            "2:\n\t"                                                                     \
+            "lw s0, 0(sp)\n\tlw s1, 4(sp)\n\tlw s2, 8(sp)\n\tlw s3, 12(sp)\n\t"          \
+            "lw s4, 16(sp)\n\tlw s5, 20(sp)\n\tlw s6, 24(sp)\n\tlw s7, 28(sp)\n\t"        \
+            "lw s8, 32(sp)\n\tlw s9, 36(sp)\n\tlw s10, 40(sp)\n\tlw s11, 44(sp)\n\t"      \
+            "lw ra, 48(sp)\n\tlw gp, 52(sp)\n\tlw tp, 56(sp)\n\t"                        \
+            "addi sp, sp, 64\n\tret\n\t"                                                 \
+            ".option pop\n\t.size " name ", .-" name "\n\t")
+/* D2D_CONV4X4_DEFINE(name, sgn, lo0): defines void name(d2d_conv4x4_t *) (file scope; sgn and
+ * lo0 are the literals 0 or 1). pv.sdotusp.b funct7 0x54, pv.sdotsp.b 0x5c. */
+#define D2D_XPULP_C4_F7_0 "0x54"
+#define D2D_XPULP_C4_F7_1 "0x5c"
+#define D2D_XPULP_C4_CLAMP_0 D2D_XPULP_C4_MAXMIN
+#define D2D_XPULP_C4_CLAMP_1 D2D_XPULP_C4_CLIPU
+#define D2D_CONV4X4_DEFINE(name, sgn, lo0)                                               \
+    void name(d2d_conv4x4_t *p);                                                         \
+    D2D_XPULP_CONV4X4_ASM(#name, D2D_XPULP_C4_F7_##sgn, D2D_XPULP_C4_CLAMP_##lo0,        \
+                          D2D_XPULP_C4_LO_##lo0, D2D_XPULP_C4_WBACK_##lo0);
+#else
+D2D_XPULP_INLINE void d2d_conv4x4_c(d2d_conv4x4_t *p, int sgn, int lo0)
+{
+    for (;;) {
+        do {
+            int32_t a[4][4] = {{0}};
+            const uint8_t *x = p->x;
+            const int8_t *w = p->w;
+            for (int32_t r = 0; r < p->rows; r++) {
+                for (int32_t i = 0; i < p->words; i++) {
+                    uint32_t xv[4], wv;
+                    for (int32_t q = 0; q < 4; q++) {
+                        memcpy(&xv[q], x, 4);
+                        x += q < 3 ? p->x_step : p->x_back;
+                    }
+                    for (int32_t c = 0; c < 4; c++) {
+                        memcpy(&wv, w, 4);
+                        w += c < 3 ? p->K : p->w_back;
+                        for (int32_t q = 0; q < 4; q++)
+                            a[c][q] = sgn ? d2d_sdotsp4(a[c][q], xv[q], wv) : d2d_sdotusp4(a[c][q], xv[q], wv);
+                    }
+                }
+                x += p->x_jump;
+            }
+            p->x = x + p->x_rewind;
+            p->w = w + p->w_next;
+            for (int32_t q = 0; q < 4; q++) {
+                for (int32_t c = 0; c < 4; c++) {
+                    const int32_t y = d2d_add_sra(p->kappa[c] * a[c][q], p->lambda[c], p->shift);
+                    p->o[c] = (uint8_t)(lo0 ? d2d_clipu_r(y, p->hi) : d2d_clip(y, p->lo, p->hi));
+                }
+                p->o += q < 3 ? p->o_step : p->o_back;
+            }
+            p->kappa += 4;
+            p->lambda += 4;
+        } while (--p->groups > 0);
+        if (--p->blocks == 0)
+            return;
+        p->groups = p->blocks == 1 ? p->groups_last : p->groups_full;
+        p->x += p->x_next;
+        p->o += p->o_next;
+        p->w = p->w0;
+        p->kappa = p->kappa0;
+        p->lambda = p->lambda0;
+    }
+}
+#define D2D_CONV4X4_DEFINE(name, sgn, lo0)                                               \
+    static void name(d2d_conv4x4_t *p) { d2d_conv4x4_c(p, sgn, lo0); }
 #endif
 
 /* D2D_HWLOOP_C1X2(n, sgn, lo0, rec, a0, a1, a2, b0, b1, b2, o0, o1, shift, lo, hi): n >= 1

@@ -180,6 +180,111 @@ D2D_NOINLINE void groups_u8_lo0(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2,
 D2D_NOINLINE void groups_u8(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 0, 0); }
 D2D_NOINLINE void groups_s8_lo0(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 1, 1); }
 D2D_NOINLINE void groups_s8(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 1, 0); }
+
+/* 4-channel x 4-pixel blocks of the general conv (d2d_xpulp.h), one per input type and clamp. */
+D2D_CONV4X4_DEFINE(d2d_conv4x4_u8_lo0, 0, 1)
+D2D_CONV4X4_DEFINE(d2d_conv4x4_u8, 0, 0)
+D2D_CONV4X4_DEFINE(d2d_conv4x4_s8_lo0, 1, 1)
+D2D_CONV4X4_DEFINE(d2d_conv4x4_s8, 1, 0)
+
+/* The interior rectangle [oh_lo, oh_hi) x [ow_lo, ow_hi) (unclipped windows) in blocks of 4
+ * pixels of one output row through the d2d_conv4x4_* functions (one call per run of blocks in
+ * a row); a row's last 1..3 pixels form one block of the 4x3 path (groups_*, its last pixel
+ * repeated). The work items, (block, group of 4 output channels) in row-major block order, are
+ * dealt out to the cores in contiguous, equal (+-1) runs, as in conv_general. Needs in_c and
+ * out_c multiples of 4, word-aligned buffers and rows of at least 4 pixels; returns 0 (nothing
+ * done) otherwise. */
+static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
+                             const d2d_requant_t *rq, uint8_t *out, int core_id, int n_cores, int sgn,
+                             int32_t oh_lo, int32_t oh_hi, int32_t ow_lo, int32_t ow_hi)
+{
+    const int32_t in_w = g->in_w, in_c = g->in_c, out_w = g->out_w, out_c = g->out_c;
+    const int32_t kh = g->kh, kw = g->kw, cols = ow_hi - ow_lo, lo0 = rq->lo == 0;
+    const int32_t groups = out_c / 4, full = cols / 4, per_row = full + (cols % 4 != 0);
+    const int32_t x_step = g->sw * in_c, x_row = g->sh * in_w * in_c, o_row = out_w * out_c;
+    int32_t i, i1, gi, j;
+    const uint8_t *xr;
+    uint8_t *or_;
+    d2d_conv4x4_t p;
+    d2d_block_consts_t bc;
+    void (*fn)(d2d_conv4x4_t *);
+    void (*tail)(D2D_GROUPS_ARGS);
+    if (cols < 4 || in_c % 4 != 0 || out_c % 4 != 0 || (((uintptr_t)in | (uintptr_t)out | (uintptr_t)w) & 3u) != 0)
+        return 0;
+    d2d_split((oh_hi - oh_lo) * per_row * groups, core_id, n_cores, &i, &i1);
+    if (i1 <= i)
+        return 1;
+    p.K = kh * kw * in_c;
+    p.x_step = x_step;
+    p.x_back = 4 - 3 * x_step;
+    p.w_back = 4 - 3 * p.K;
+    p.words = kw * in_c / 4;
+    p.rows = kh;
+    p.x_jump = (in_w - kw) * in_c;
+    p.x_rewind = -kh * in_w * in_c;
+    p.w_next = 3 * p.K;
+    p.o_step = out_c;
+    p.o_back = 4 - 3 * out_c;
+    p.shift = rq->shift;
+    p.lo = rq->lo;
+    p.hi = rq->hi;
+    p.groups_full = groups;
+    p.x_next = 4 * x_step;
+    p.o_next = 3 * out_c;
+    p.w0 = w;
+    p.kappa0 = rq->kappa;
+    p.lambda0 = rq->lambda;
+    bc.K = p.K; bc.rows = kh; bc.words = p.words; bc.xj = p.x_jump;
+    bc.kappa = rq->kappa; bc.lambda = rq->lambda; bc.shift = rq->shift; bc.lo = rq->lo; bc.hi = rq->hi;
+    fn = sgn ? (lo0 ? d2d_conv4x4_s8_lo0 : d2d_conv4x4_s8) : (lo0 ? d2d_conv4x4_u8_lo0 : d2d_conv4x4_u8);
+    tail = sgn ? (lo0 ? groups_s8_lo0 : groups_s8) : (lo0 ? groups_u8_lo0 : groups_u8);
+    {
+        const int32_t b = i / groups, r = b / per_row;
+        gi = i % groups;
+        j = b % per_row;
+        xr = in + ((oh_lo + r) * g->sh - g->pad_top) * in_w * in_c + (ow_lo * g->sw - g->pad_left) * in_c;
+        or_ = out + ((oh_lo + r) * out_w + ow_lo) * out_c;
+    }
+    while (i < i1) {
+        const int32_t left = i1 - i, first = groups - gi < left ? groups - gi : left;
+        if (j < full) {
+            /* the first block's groups from gi, then whole blocks of this row, then a last
+             * block's first groups */
+            int32_t more = (left - first) / groups, rest;
+            if (more > full - 1 - j)
+                more = full - 1 - j;
+            rest = left - first - more * groups;
+            if (rest > groups || j + more + 1 >= full)
+                rest = 0;
+            p.x = xr + j * p.x_next;
+            p.o = or_ + 4 * j * out_c + 4 * gi;
+            p.w = w + 4 * gi * p.K;
+            p.kappa = rq->kappa + 4 * gi;
+            p.lambda = rq->lambda + 4 * gi;
+            p.groups = first;
+            p.blocks = 1 + more + (rest > 0);
+            p.groups_last = rest > 0 ? rest : groups;
+            fn(&p);
+            i += first + more * groups + rest;
+            j += 1 + more + (rest > 0);
+            gi = 0;
+        } else {
+            const int32_t n = cols - 4 * full;
+            const uint8_t *x0 = xr + full * p.x_next, *x1 = n > 1 ? x0 + x_step : x0, *x2 = n > 2 ? x1 + x_step : x1;
+            uint8_t *o0 = or_ + 4 * full * out_c, *o1 = n > 1 ? o0 + out_c : o0, *o2 = n > 2 ? o1 + out_c : o1;
+            tail(x0, x1, x2, o0, o1, o2, w, 4 * gi, 4 * (gi + first), &bc);
+            i += first;
+            j++;
+            gi = 0;
+        }
+        if (j == per_row) {
+            j = 0;
+            xr += x_row;
+            or_ += o_row;
+        }
+    }
+    return 1;
+}
 #endif
 
 /* The requantization of one accumulator in conv_run_4x3 (Xpulp: p.addN and the clip). */
@@ -479,7 +584,13 @@ static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8
     const int32_t oh_hi = oh_hi_raw < oh_lo ? oh_lo : oh_hi_raw < g->out_h ? oh_hi_raw : g->out_h;
     const int32_t ow_hi = ow_hi_raw < ow_lo ? ow_lo : ow_hi_raw < out_w ? ow_hi_raw : out_w;
     const int32_t cols = ow_hi - ow_lo, n_interior = (oh_hi - oh_lo) * cols;
-    if (n_interior > 0) {
+#ifdef D2D_USE_XPULP
+    const int interior_done = n_interior > 0 && conv_interior_4x4(g, in, w, rq, out, core_id, n_cores, sgn,
+                                                                   oh_lo, oh_hi, ow_lo, ow_hi);
+#else
+    const int interior_done = 0;
+#endif
+    if (n_interior > 0 && !interior_done) {
         int32_t i0, i1;
         d2d_split((n_interior + 2) / 3 * groups, core_id, n_cores, &i0, &i1);
         if (i1 > i0) {
