@@ -131,6 +131,24 @@ def test_gvsoc_2d_dma_with_an_l2_stride_over_15_bits(workdir):
     assert_exact(report)
 
 
+def test_gvsoc_conv_4x4_blocks_every_variant(workdir):
+    """The general conv's 4-channel x 4-pixel asm blocks (in_c and out_c multiples of 4) in all
+    four variants (uint8 / int8 input x clamp at 0 / below 0), 1 to 3 channel groups split over
+    8 cores mid-block, interior rows with tails of 0..3 pixels, a 1x1 window (one window row),
+    at the default L1 and at 8 KiB (more, narrower tiles)."""
+    b = testing.GraphBuilder("conv4x4_variants", (19, 31, 4), seed=7)
+    x = b.conv("c1", b.input, 8, dtype="int8", relu=False)  # uint8 in, clamp [-128, 127]
+    x = b.conv("c2", x, 12, dtype="int8", relu=False)       # int8 in, clamp [-128, 127]
+    x = b.conv("c3", x, 8, stride=(2, 2))                   # int8 in, clamp [0, 255]
+    x = b.conv("c4", x, 8, hi=150)                          # uint8 in, clamp [0, 150]
+    x = b.conv("c5", x, 4, kernel=(1, 1), dtype="int8", relu=False)
+    graph = b.build([x], {"input_scale": 1.0 / 255.0, "source": "tests/test_gvsoc.py"})
+    for name, overrides in (("conv4x4_default", {}), ("conv4x4_8k", {"l1": L1_8K, "cores": 8, "double_buffer": True})):
+        project = make_project(workdir / name, graph, overrides)
+        report, _ = run(project, graph, frames(graph, 2, seed=5))
+        assert_exact(report)
+
+
 def kind_overrides(i: int, kind: str) -> dict:
     """Target overrides of kind i: 8 KiB of L1, 8 or 1 cores, double buffering on or off; the
     dwconv kind at 6 KiB, double-buffered, where the planner splits dw1's channels."""

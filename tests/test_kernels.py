@@ -145,6 +145,17 @@ def conv_cases(rng) -> list[Case]:
     for t, pad, n in (("u8", (1, 1, 1, 1), 8), ("u8", (0, 1, 0, 0), 2), ("s8", (1, 0, 1, 1), 3)):
         cases.append(conv_case(rng, f"conv3x3s2_c8to16_{t}_p{pad}_n{n}", f"d2d_conv2d_{t}_s8", t, n, (17, 19), 8, 16,
                                (3, 3), (2, 2), pad, clamp=(0, 255) if t == "u8" else (-128, 127), extra_rows=8))
+    # the Xpulp path's 4-channel x 4-pixel interior blocks (in_c and out_c multiples of 4):
+    # interior rows of 4..13 pixels (row tails of 0..3), 1..4 channel groups, 1/2/3/8 cores
+    # splitting the (block, group) items mid-block and mid-row, every clamp
+    for i, (k, s, in_c, out_c, in_hw, pad) in enumerate([
+            ((3, 3), (1, 1), 4, 4, (6, 6), (0, 0, 0, 0)), ((3, 3), (1, 1), 8, 12, (7, 15), (1, 1, 1, 1)),
+            ((3, 3), (2, 2), 8, 16, (11, 27), (1, 1, 0, 0)), ((3, 3), (1, 1), 16, 8, (5, 9), (0, 1, 0, 1)),
+            ((1, 1), (1, 1), 8, 8, (3, 11), (0, 0, 0, 0)), ((2, 3), (1, 2), 12, 4, (6, 29), (1, 0, 1, 1))]):
+        for t in ("u8", "s8"):
+            n = [1, 2, 3, 8][(i + len(t)) % 4]
+            cases.append(conv_case(rng, f"conv4x4blk{k}s{s}_{t}_c{in_c}to{out_c}_{in_hw}_n{n}", f"d2d_conv2d_{t}_s8", t,
+                                   n, in_hw, in_c, out_c, k, s, pad, clamp=CLAMPS[(i + len(t)) % 4], extra_rows=4))
     # windows entirely inside the padding (pad >= kernel): acc = 0
     cases.append(conv_case(rng, "conv2x2_pad_only_windows", "d2d_conv2d_u8_s8", "u8", 2, (3, 4), 3, 5, (2, 2), (1, 1),
                            (2, 0, 2, 3)))
