@@ -404,9 +404,11 @@ D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
  * On Debian's GCC the function is one assembly routine using all 30 allocatable registers
  * (16 accumulators, 4 activation and 2 weight words, the x, w and o pointers, x's and w's
  * steps, the struct pointer; the callee-saved ones, gp and tp saved and restored; nothing else
- * runs on a cluster core meanwhile, no interrupts): two nested hardware loops whose body is
- * 8 p.lw with register post-increment (x by x_step, x_step, x_step, x_back; w by K, K, K,
- * w_back) and 16 pv.sdot*, every word loaded 2+ instructions before its first use; then per
+ * runs on a cluster core meanwhile, no interrupts): the window's first word with pv.dot*
+ * (which starts the sums: no zeroing), the rest of its first row in a hardware loop, the other
+ * rows in two nested hardware loops, each body 8 p.lw with register post-increment (x by
+ * x_step, x_step, x_step, x_back; w by K, K, K, w_back) and 16 pv.sdot*, every word loaded 2+
+ * instructions before its first use; then per
  * channel 1 lw of kappa and of lambda, 4 mul, 4 p.addN, 4 clamps; per pixel pv.packhi.b +
  * pv.packlo.b and one p.sw with register post-increment. Elsewhere: the same in C. */
 typedef struct d2d_conv4x4 {
@@ -437,13 +439,15 @@ typedef struct d2d_conv4x4 {
     const int8_t *w0;      /* 100: weights, kappa and lambda of channel 0 */
     const int32_t *kappa0; /* 104 */
     const int32_t *lambda0; /* 108 */
+    int32_t words_m1;      /* 112: words - 1 */
+    int32_t rows_m1;       /* 116: rows - 1 */
 } d2d_conv4x4_t;
 
 #if defined(D2D_XPULP_IMPL_INSN)
 /* the asm's field offsets */
 typedef char d2d_conv4x4_offsets_ok[(offsetof(d2d_conv4x4_t, groups) == 20 && offsetof(d2d_conv4x4_t, x_jump) == 48
                                      && offsetof(d2d_conv4x4_t, o_back) == 76
-                                     && offsetof(d2d_conv4x4_t, lambda0) == 108) ? 1 : -1];
+                                     && offsetof(d2d_conv4x4_t, rows_m1) == 116) ? 1 : -1];
 /* the 4 accumulators of channel c (pixels 0..3): s0-s3, s4-s7, s8-s11, t3-t6; kappa a5,
  * lambda a6, shift a3, hi a4, lo gp */
 #define D2D_XPULP_C4_REQ(a, b, c, d, off, clamp)                                         \
@@ -469,11 +473,28 @@ typedef char d2d_conv4x4_offsets_ok[(offsetof(d2d_conv4x4_t, groups) == 20 && of
 #define D2D_XPULP_C4_SDOT4(f7, c0, c1, c2, c3, w)                                        \
     ".insn r 0x57, 1, " f7 ", " c0 ", a1, " w "\n\t.insn r 0x57, 1, " f7 ", " c1 ", a2, " w "\n\t" \
     ".insn r 0x57, 1, " f7 ", " c2 ", a3, " w "\n\t.insn r 0x57, 1, " f7 ", " c3 ", a4, " w "\n\t"
+/* One window word of the 4 pixels x 4 channels: 8 p.lw (register post-increment) and 16 dot
+ * products (f7: pv.sdot* accumulating, pv.dot* starting the sums). */
+#define D2D_XPULP_C4_BODY(f7)                                                            \
+    ".insn r 0x0b, 7, 0x10, a5, t0, ra\n\t"                                              \
+    ".insn r 0x0b, 7, 0x10, a1, a7, t1\n\t"                                              \
+    ".insn r 0x0b, 7, 0x10, a2, a7, t1\n\t"                                              \
+    ".insn r 0x0b, 7, 0x10, a3, a7, t1\n\t"                                              \
+    ".insn r 0x0b, 7, 0x10, a4, a7, t2\n\t"                                              \
+    ".insn r 0x57, 1, " f7 ", s0, a1, a5\n\t.insn r 0x57, 1, " f7 ", s1, a2, a5\n\t"     \
+    ".insn r 0x0b, 7, 0x10, a6, t0, ra\n\t"                                              \
+    ".insn r 0x57, 1, " f7 ", s2, a3, a5\n\t.insn r 0x57, 1, " f7 ", s3, a4, a5\n\t"     \
+    ".insn r 0x0b, 7, 0x10, a5, t0, ra\n\t"                                              \
+    D2D_XPULP_C4_SDOT4(f7, "s4", "s5", "s6", "s7", "a6")                                 \
+    ".insn r 0x0b, 7, 0x10, a6, t0, gp\n\t"                                              \
+    D2D_XPULP_C4_SDOT4(f7, "s8", "s9", "s10", "s11", "a5")                               \
+    D2D_XPULP_C4_SDOT4(f7, "t3", "t4", "t5", "t6", "a6")
 /* Registers: x a7, w t0, o tp, x_step t1, x_back t2, K ra, w_back gp, the struct a0.
  * lp.setup L, rs1, uimm: uimm = (address of the loop's last instruction - the lp.setup's) / 2:
- * 48 for the inner body of 24, 56 for the outer one (the inner lp.setup, 24, 3 at the row end).
+ * 48 for an inner body of 24, 56 for the outer one (the inner lp.setup, 24, 3 at the row end).
+ * A window of one word per row skips the first row's loop, one of one row the outer loop.
  * p.lw rd, rs2(rs1!): 0010000 rs2 rs1 111 rd 0001011. */
-#define D2D_XPULP_CONV4X4_ASM(name, f7, clamp, load_lo, reload_wback)                   \
+#define D2D_XPULP_CONV4X4_ASM(name, f7, dot, clamp, load_lo, reload_wback)                   \
     __asm__(".text\n\t.balign 4\n\t.globl " name "\n\t.type " name ", @function\n"        \
             name ":\n\t"                                                                 \
             ".option push\n\t.option norvc\n\t"                                          \
@@ -485,26 +506,18 @@ typedef char d2d_conv4x4_offsets_ok[(offsetof(d2d_conv4x4_t, groups) == 20 && of
             "lw a7, 0(a0)\n\tlw tp, 4(a0)\n\tlw t0, 8(a0)\n\tlw t1, 24(a0)\n\t"           \
             "lw t2, 28(a0)\n\tlw ra, 32(a0)\n\tlw gp, 36(a0)\n"                          \
             "1:\n\t"                                                                     \
-            "lw a1, 44(a0)\n\tlw a2, 40(a0)\n\t"                                         \
-            "li s0, 0\n\tli s1, 0\n\tli s2, 0\n\tli s3, 0\n\tli s4, 0\n\tli s5, 0\n\t"    \
-            "li s6, 0\n\tli s7, 0\n\tli s8, 0\n\tli s9, 0\n\tli s10, 0\n\tli s11, 0\n\t"  \
-            "li t3, 0\n\tli t4, 0\n\tli t5, 0\n\tli t6, 0\n\t"                            \
+            D2D_XPULP_C4_BODY(dot)                                                       \
+            "lw a2, 112(a0)\n\tbeqz a2, 4f\n\t"                                            \
+            ".insn i 0x7b, 4, x0, a2, 48\n\t"                                            \
+            D2D_XPULP_C4_BODY(f7)                                                        \
+            "4:\n\t"                                                                     \
+            "lw a1, 116(a0)\n\tlw a3, 48(a0)\n\tlw a2, 40(a0)\n\tadd a7, a7, a3\n\t"      \
+            "beqz a1, 5f\n\t"                                                             \
             ".insn i 0x7b, 4, x1, a1, 56\n\t"                                            \
             ".insn i 0x7b, 4, x0, a2, 48\n\t"                                            \
-            ".insn r 0x0b, 7, 0x10, a5, t0, ra\n\t"                                      \
-            ".insn r 0x0b, 7, 0x10, a1, a7, t1\n\t"                                      \
-            ".insn r 0x0b, 7, 0x10, a2, a7, t1\n\t"                                      \
-            ".insn r 0x0b, 7, 0x10, a3, a7, t1\n\t"                                      \
-            ".insn r 0x0b, 7, 0x10, a4, a7, t2\n\t"                                      \
-            ".insn r 0x57, 1, " f7 ", s0, a1, a5\n\t.insn r 0x57, 1, " f7 ", s1, a2, a5\n\t" \
-            ".insn r 0x0b, 7, 0x10, a6, t0, ra\n\t"                                      \
-            ".insn r 0x57, 1, " f7 ", s2, a3, a5\n\t.insn r 0x57, 1, " f7 ", s3, a4, a5\n\t" \
-            ".insn r 0x0b, 7, 0x10, a5, t0, ra\n\t"                                      \
-            D2D_XPULP_C4_SDOT4(f7, "s4", "s5", "s6", "s7", "a6")                         \
-            ".insn r 0x0b, 7, 0x10, a6, t0, gp\n\t"                                      \
-            D2D_XPULP_C4_SDOT4(f7, "s8", "s9", "s10", "s11", "a5")                       \
-            D2D_XPULP_C4_SDOT4(f7, "t3", "t4", "t5", "t6", "a6")                         \
-            "lw a1, 48(a0)\n\tlw a2, 40(a0)\n\tadd a7, a7, a1\n\t"                       \
+            D2D_XPULP_C4_BODY(f7)                                                        \
+            "lw a1, 48(a0)\n\tlw a2, 40(a0)\n\tadd a7, a7, a1\n"                        \
+            "5:\n\t"                                                                     \
             "lw a1, 52(a0)\n\tlw a2, 56(a0)\n\tlw a3, 64(a0)\n\t"                        \
             "add a7, a7, a1\n\tadd t0, t0, a2\n\t"                                       \
             "lw a1, 12(a0)\n\tlw a2, 16(a0)\n\tlw a4, 72(a0)\n\t" load_lo                 \
@@ -535,14 +548,17 @@ typedef char d2d_conv4x4_offsets_ok[(offsetof(d2d_conv4x4_t, groups) == 20 && of
             "addi sp, sp, 64\n\tret\n\t"                                                 \
             ".option pop\n\t.size " name ", .-" name "\n\t")
 /* D2D_CONV4X4_DEFINE(name, sgn, lo0): defines void name(d2d_conv4x4_t *) (file scope; sgn and
- * lo0 are the literals 0 or 1). pv.sdotusp.b funct7 0x54, pv.sdotsp.b 0x5c. */
+ * lo0 are the literals 0 or 1). pv.sdotusp.b funct7 0x54, pv.sdotsp.b 0x5c; pv.dotusp.b 0x44,
+ * pv.dotsp.b 0x4c. */
 #define D2D_XPULP_C4_F7_0 "0x54"
 #define D2D_XPULP_C4_F7_1 "0x5c"
+#define D2D_XPULP_C4_DOT_0 "0x44"
+#define D2D_XPULP_C4_DOT_1 "0x4c"
 #define D2D_XPULP_C4_CLAMP_0 D2D_XPULP_C4_MAXMIN
 #define D2D_XPULP_C4_CLAMP_1 D2D_XPULP_C4_CLIPU
 #define D2D_CONV4X4_DEFINE(name, sgn, lo0)                                               \
     void name(d2d_conv4x4_t *p);                                                         \
-    D2D_XPULP_CONV4X4_ASM(#name, D2D_XPULP_C4_F7_##sgn, D2D_XPULP_C4_CLAMP_##lo0,        \
+    D2D_XPULP_CONV4X4_ASM(#name, D2D_XPULP_C4_F7_##sgn, D2D_XPULP_C4_DOT_##sgn, D2D_XPULP_C4_CLAMP_##lo0, \
                           D2D_XPULP_C4_LO_##lo0, D2D_XPULP_C4_WBACK_##lo0);
 #else
 D2D_XPULP_INLINE void d2d_conv4x4_c(d2d_conv4x4_t *p, int sgn, int lo0)

@@ -220,6 +220,8 @@ static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_t *in, const 
     p.w_back = 4 - 3 * p.K;
     p.words = kw * in_c / 4;
     p.rows = kh;
+    p.words_m1 = p.words - 1;
+    p.rows_m1 = kh - 1;
     p.x_jump = (in_w - kw) * in_c;
     p.x_rewind = -kh * in_w * in_c;
     p.w_next = 3 * p.K;
