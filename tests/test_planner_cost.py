@@ -17,22 +17,29 @@ def geom_of(graph, name):
 
 
 def test_pinned_fcnn_conv2_full_layer_tile():
-    # conv2: 160x160x8 -> 80x80x8, 3x3 s2. Window row = 3 x 8 = 24 bytes = 6 SIMD steps of 19
-    # cycles; 3 rows x (2 + 114) + 12 requants x 4 + 56 = 452 cycles per 4-channel x 3-pixel block.
-    # 6,400 pixels -> 2,134 blocks x 2 channel groups = 4,268 items / 8 cores = 534 per core:
-    # 534 x 452 + 800 pixels x 32 = 266,968; x 1.10 TCDM contention + 300 tile overhead = 293,964.8.
+    # conv2: 160x160x8 -> 80x80x8, 3x3 s2, the simd path in 4-channel x 4-pixel blocks. Window
+    # row = 3 x 8 = 24 bytes = 6 steps of 24 cycles: 3 rows x 6 x 24 = 432, + 9 (first row) +
+    # 2 x 4 (further rows) + 16 x 3 requant + 4 x 3 stores + 26 = 535 per block and group.
+    # Rows of 80 pixels: 20 blocks, no tail; 80 x 20 blocks x 2 groups = 3,200 items / 8 cores =
+    # 400 x 535 = 214,000, + 1,600 blocks / 8 = 200 x 28 = 5,600: 219,600; x 1.10 TCDM
+    # contention + 300 tile overhead = 241,860.
     g = geom_of(fcnn_graph(), "conv2")
-    assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(293_964.8)
-    # on one core: no contention, all 4,268 items and 6,400 pixels
-    assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(4268 * 452 + 6400 * 32 + 300)
+    assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(241_860)
+    # on one core: no contention, all 3,200 items and 1,600 blocks
+    assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(3200 * 535 + 1600 * 28 + 300)
+    # a row of 42 pixels: 10 blocks of 4 and one 3-pixel block (3 x (2 + 114) + 48 + 56 = 452,
+    # its call 3 x 32): 10 rows x 11 blocks x 2 groups = 220 items / 8 = 28 x (10 x 535 + 452) / 11
+    # = 14,771.6...; 110 blocks / 8 = 14 x (10 x 28 + 96) / 11 = 478.5...; x 1.10 + 300
+    assert cost.tile_compute_cycles(g, 10, 42, 8, 8) == pytest.approx(
+        1.10 * (28 * (10 * 535 + 452) / 11 + 14 * (10 * 28 + 96) / 11) + 300)
 
 
 def test_pinned_fcnn_conv5_full_layer_tile():
-    # conv5: 1x1, 32 -> 32 on 20x20. Window = 32 bytes = 8 SIMD steps: (2 + 152) + 48 + 56 = 258
-    # per block; 400 pixels -> 134 blocks x 8 groups = 1,072 items / 8 = 134 x 258 + 50 x 32
-    # = 36,172; x 1.10 + 300 = 40,089.2.
+    # conv5: 1x1, 32 -> 32 on 20x20. Window = 32 bytes = 8 steps of 24: 192 + 9 + 48 + 12 + 26 =
+    # 287 per 4x4 block and group; 20 rows x 5 blocks x 8 groups = 800 items / 8 = 100 x 287 =
+    # 28,700, + 100 blocks / 8 = 13 x 28 = 364: 29,064; x 1.10 + 300 = 32,270.4.
     g = geom_of(fcnn_graph(), "conv5")
-    assert cost.tile_compute_cycles(g, 20, 20, 32, 8) == pytest.approx(40_089.2)
+    assert cost.tile_compute_cycles(g, 20, 20, 32, 8) == pytest.approx(32_270.4)
 
 
 def test_pinned_single_channel_layer1_tile():
@@ -74,7 +81,8 @@ def test_shape_sensitivity():
     g = GraphBuilder("shape", (34, 34, 32))
     g.conv("c", "input", 64, p=valid)
     geom = layer_geometry(g.build(), g.layers[0])
-    # 24 pixels per tile split evenly over 8 cores x 3-pixel blocks; 25 pixels leave a tail
+    # 24 pixels per tile (rows of 3: 3-pixel blocks) split evenly over 8 cores; 25 pixels in rows
+    # of 5 leave a 3-pixel block for one pixel per row
     assert cost.tile_compute_cycles(geom, 8, 3, 64, 8) / 24 < cost.tile_compute_cycles(geom, 5, 5, 64, 8) / 25
     # C_out % 4 leftovers cost a whole 4-channel group
     assert cost.tile_compute_cycles(geom, 8, 3, 3, 8) == cost.tile_compute_cycles(geom, 8, 3, 4, 8)

@@ -7,8 +7,17 @@ GVSoC instruction traces). What is fitted is one correction per conv kernel path
 (calibration(): target["cost_fit"], written by bench/fit_cost_gvsoc.py --write from GVSoC
 gap8_revc measurements of a fitting set of layers): stalls, cache misses and the tile loop's cost
 that instruction counts miss. The kernel model:
-- General and pointwise conv: direct convolution (no im2col copy: kernels.scratch_bytes is 0),
-  interior pixels in blocks of CONV_BLOCK_PIXELS (3) output pixels x 4 output channels, the
+- General and pointwise conv, "simd" path (Cin % 4 == 0, C_out % 4 == 0, tile rows of 4+
+  pixels): each output row in blocks of 4 pixels x 4 output channels (the d2d_conv4x4 asm
+  routine), the row's last 1..3 pixels in one 3-pixel block (below); (block, channel group)
+  items dealt out to the cores in equal runs. Per 4 bytes of a window row: 8 loads + 16 sdotp
+  = STEP_SIMD4 cycles for 64 MAC; per block and group FIRST_ROW_OVH4 (first row's loop, the
+  outer loop's setup), SEGMENT_OVH4 per further window row, per output CONV4_REQUANT (mul,
+  p.addN, clip), per pixel CONV4_STORE (two packs and one word store of 4 channels),
+  GROUP4_OVH (kappa/lambda loads, pointer reloads and stores, the loop); BLOCK4_OVH per block
+  (moving on to the next block, a share of the per-row call and its register saves).
+- Other general and pointwise convs (and the 3-pixel tail blocks above): interior pixels in
+  blocks of CONV_BLOCK_PIXELS (3) output pixels x 4 output channels, the
   (block, channel group) work items dealt out to the cores in equal runs. Per 4 bytes of a
   window row (kw*Cin contiguous in HWC): one iteration of a hardware loop of 12 sdotp (4 int8
   MAC each) + 7 loads = STEP_SIMD cycles for 48 MAC (2.5 MAC/cycle per core) when Cin % 4 == 0
@@ -64,6 +73,13 @@ SEGMENT_OVH = 2  # per window row of a block: inner lp.setup, the add to the nex
 GROUP_OVH = 56  # per 4-channel group of a block: 12 accumulator zeroings, 8 kappa/lambda loads, pointers, reloads
 PIXEL_OVH = 32  # per output pixel: a third of a block's pixel walk (3 pixels taken, channel range, call)
 CONV_REQUANT = 4  # general conv: mul, p.addN (add + shift), p.clipu, store
+STEP_SIMD4 = 24  # 4 window bytes x 4 channels x 4 pixels: 16 sdotp + 8 loads (hardware loop)
+FIRST_ROW_OVH4 = 9  # per block and group: first row's count load, skip test, lp.setup; row end (3 loads, add, test); outer lp.setup
+SEGMENT_OVH4 = 4  # per further window row: inner lp.setup, 2 loads, the add to the next row
+CONV4_REQUANT = 3  # per output of a 4x4 block: mul, p.addN, p.clipu
+CONV4_STORE = 3  # per pixel of a 4x4 block and group: pv.packhi.b, pv.packlo.b, p.sw (4 channels)
+GROUP4_OVH = 26  # per 4x4 block and group: 8 kappa/lambda loads, 6 loads + 2 adds after the window, pointer updates, loop
+BLOCK4_OVH = 28  # per 4x4 block: the move to the next block (19) and a share of the per-row call
 REQUANT = 5  # other kernels: mul, add, shift, clamp, store
 C1_ELEM = 10  # single-input-channel 3x3: (5 loads + 12 sdotp + 16 requant + 1) / 4 pixels + the pass's loads
 C1_ROW_OVH = 125  # per channel row: its weight record, 3 edge columns with lane-moved records
@@ -103,10 +119,29 @@ def _conv_block_group(geom: LayerGeometry) -> int:
     return kh * (SEGMENT_OVH + steps) + 4 * CONV_BLOCK_PIXELS * CONV_REQUANT + GROUP_OVH
 
 
+def _conv4x4_block_group(geom: LayerGeometry) -> int:
+    """Cycles of one 4-channel x 4-pixel block of the simd path (Cin % 4 == 0)."""
+    kh, kw = geom.kernel
+    words = kw * geom.in_shape[2] // 4
+    return (kh * words * STEP_SIMD4 + FIRST_ROW_OVH4 + (kh - 1) * SEGMENT_OVH4 + 16 * CONV4_REQUANT
+            + 4 * CONV4_STORE + GROUP4_OVH)
+
+
 def _conv_tile(geom: LayerGeometry, th, tw, tc, cores):
-    """The slowest core's share: equal runs of (3-pixel block, 4-channel group) items."""
-    items = _ceil_div(th * tw, CONV_BLOCK_PIXELS) * _ceil_div(tc, 4)
-    return _ceil_div(items, cores) * _conv_block_group(geom) + _ceil_div(th * tw, cores) * PIXEL_OVH
+    """The slowest core's share: equal runs of (block, 4-channel group) items; on the simd path
+    4-pixel blocks along each row and one 3-pixel block for a row's last 1..3 pixels."""
+    groups = _ceil_div(tc, 4)
+    items = _ceil_div(th * tw, CONV_BLOCK_PIXELS) * groups
+    blocks3 = _ceil_div(items, cores) * _conv_block_group(geom) + _ceil_div(th * tw, cores) * PIXEL_OVH
+    if geom.in_shape[2] % 4 != 0:
+        return blocks3
+    full, tail = tw // 4, np.where(tw % 4 != 0, 1, 0)
+    per_row = np.maximum(full + tail, 1)  # tw >= 1; the max only keeps tw = 0 lanes finite
+    items4 = th * per_row * groups
+    item_cost = (full * _conv4x4_block_group(geom) + tail * _conv_block_group(geom)) / per_row
+    block_cost = (full * BLOCK4_OVH + tail * CONV_BLOCK_PIXELS * PIXEL_OVH) / per_row
+    blocks4 = _ceil_div(items4, cores) * item_cost + _ceil_div(th * per_row, cores) * block_cost
+    return np.where((tw >= 4) & (tc % 4 == 0), blocks4, blocks3)
 
 
 def tile_compute_cycles(geom: LayerGeometry, th, tw, tc, cores: int):
