@@ -9,7 +9,8 @@ gap8_revc measurements of a fitting set of layers): stalls, cache misses and the
 that instruction counts miss. The kernel model:
 - General and pointwise conv, "simd" path (Cin % 4 == 0, C_out % 4 == 0, tile rows of 4+
   pixels): each output row in blocks of 4 pixels x 4 output channels (the d2d_conv4x4 asm
-  routine), the row's last 1..3 pixels in one 3-pixel block (below); (block, channel group)
+  routine), ending in 3-pixel blocks (below) that make up the width (tw % 4 = 3, 2, 1: 1, 2,
+  3 of them; a row too short ends in one 3-pixel block with a repeated pixel); (block, channel group)
   items dealt out to the cores in equal runs. Per 4 bytes of a window row: 8 loads + 16 sdotp
   = STEP_SIMD4 cycles for 64 MAC; per block and group FIRST_ROW_OVH4 (first row's loop, the
   outer loop's setup), SEGMENT_OVH4 per further window row, per output CONV4_REQUANT (mul,
@@ -135,7 +136,9 @@ def _conv_tile(geom: LayerGeometry, th, tw, tc, cores):
     blocks3 = _ceil_div(items, cores) * _conv_block_group(geom) + _ceil_div(th * tw, cores) * PIXEL_OVH
     if geom.in_shape[2] % 4 != 0:
         return blocks3
-    full, tail = tw // 4, np.where(tw % 4 != 0, 1, 0)
+    r4 = tw % 4  # the row ends in 4 - r4 three-pixel blocks if it is wide enough, else in one
+    tail = np.where(r4 == 0, 0, np.where(3 * (4 - r4) <= tw, 4 - r4, 1))
+    full = (tw - np.where(tail > 1, 3 * tail, r4)) // 4
     per_row = np.maximum(full + tail, 1)  # tw >= 1; the max only keeps tw = 0 lanes finite
     items4 = th * per_row * groups
     item_cost = (full * _conv4x4_block_group(geom) + tail * _conv_block_group(geom)) / per_row

@@ -47,7 +47,9 @@ extern "C" {
 #endif
 
 /* Register blocking of d2d_conv2d_* / d2d_conv1x1_*: 4 output channels x this many output
- * pixels (of one window class, in row-major order, crossing row ends) per inner loop. */
+ * pixels (of one window class, in row-major order, crossing row ends) per inner loop. The
+ * Xpulp build's interior (in_c, out_c multiples of 4) blocks 4 pixels of one output row
+ * instead, each row's last 1..3 pixels in one block of this size. */
 #define D2D_CONV_BLOCK_PIXELS 3
 
 /* Geometry of one tile (see d2d_deploy/planner/types.py Tile). For dwconv/pool in_c == out_c.
@@ -89,8 +91,9 @@ typedef struct d2d_add_params {
  * rq      requantization (kappa/lambda: g->out_c entries each).
  * out     output tile, g->out_h * g->out_w * g->out_c bytes.
  * Work split (d2d_conv2d_*, d2d_conv1x1_*): the interior output pixels (windows clear of the
- * padding), row-major in 3-pixel blocks, as work items (block, group of 4 output channels)
- * dealt out in contiguous equal runs; the border pixels, ordered to keep each clipped-window
+ * padding), row-major in 3-pixel blocks (Xpulp, in_c and out_c multiples of 4: 4-pixel blocks
+ * along each row, a row's last 1..3 pixels one 3-pixel block), as work items (block, group of
+ * 4 output channels) dealt out in contiguous equal runs; the border pixels, ordered to keep each clipped-window
  * class together: with at least n_cores channel groups every core takes them all for its own
  * groups, else the cores form groups x (n_cores / groups) parts and each takes one part's
  * blocks for one group; d2d_conv2d_c1_* and d2d_dwconv2d_*: contiguous ranges of output rows. */

@@ -8,7 +8,10 @@
  * and pixels of the same class (the interior, the top row, the left column, ...) are blocked
  * together, three at a time, through the same inner loop. The work is shared out as
  * (3-pixel block, 4-channel group) items. With D2D_USE_XPULP a block's unclipped window is one
- * asm block of nested hardware loops (D2D_HWLOOP_CONV4X3 in d2d_xpulp.h).
+ * asm block of nested hardware loops (D2D_HWLOOP_CONV4X3 in d2d_xpulp.h), and an interior
+ * with in_c and out_c multiples of 4 goes in 4-pixel blocks along each output row through one
+ * assembly routine per block run, requantization and stores included (conv_interior_4x4,
+ * D2D_CONV4X4_DEFINE).
  */
 #include <string.h>
 
@@ -189,8 +192,9 @@ D2D_CONV4X4_DEFINE(d2d_conv4x4_s8, 1, 0)
 
 /* The interior rectangle [oh_lo, oh_hi) x [ow_lo, ow_hi) (unclipped windows) in blocks of 4
  * pixels of one output row through the d2d_conv4x4_* functions (one call per run of blocks in
- * a row); a row's last 1..3 pixels form one block of the 4x3 path (groups_*, its last pixel
- * repeated). The work items, (block, group of 4 output channels) in row-major block order, are
+ * a row), ending in as many 3-pixel blocks of the 4x3 path (groups_*) as make the row's width
+ * (cols % 4 = 3, 2, 1: 1, 2, 3 of them; a row too short for that ends in one 3-pixel block
+ * with its last pixel repeated). The work items, (block, group of 4 output channels) in row-major block order, are
  * dealt out to the cores in contiguous, equal (+-1) runs, as in conv_general. Needs in_c and
  * out_c multiples of 4, word-aligned buffers and rows of at least 4 pixels; returns 0 (nothing
  * done) otherwise. */
@@ -200,7 +204,9 @@ static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_t *in, const 
 {
     const int32_t in_w = g->in_w, in_c = g->in_c, out_w = g->out_w, out_c = g->out_c;
     const int32_t kh = g->kh, kw = g->kw, cols = ow_hi - ow_lo, lo0 = rq->lo == 0;
-    const int32_t groups = out_c / 4, full = cols / 4, per_row = full + (cols % 4 != 0);
+    const int32_t groups = out_c / 4, r4 = cols % 4, n3 = r4 == 0 ? 0 : 3 * (4 - r4) <= cols ? 4 - r4 : 1;
+    const int32_t full = (cols - (n3 > 1 ? 3 * n3 : r4)) / 4, per_row = full + n3;
+    const int32_t last3 = n3 > 1 ? 3 : r4; /* pixels of the row's last 3-pixel block */
     const int32_t x_step = g->sw * in_c, x_row = g->sh * in_w * in_c, o_row = out_w * out_c;
     int32_t i, i1, gi, j;
     const uint8_t *xr;
@@ -271,9 +277,9 @@ static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_t *in, const 
             j += 1 + more + (rest > 0);
             gi = 0;
         } else {
-            const int32_t n = cols - 4 * full;
-            const uint8_t *x0 = xr + full * p.x_next, *x1 = n > 1 ? x0 + x_step : x0, *x2 = n > 2 ? x1 + x_step : x1;
-            uint8_t *o0 = or_ + 4 * full * out_c, *o1 = n > 1 ? o0 + out_c : o0, *o2 = n > 2 ? o1 + out_c : o1;
+            const int32_t col = 4 * full + 3 * (j - full), n = j == per_row - 1 ? last3 : 3;
+            const uint8_t *x0 = xr + col * x_step, *x1 = n > 1 ? x0 + x_step : x0, *x2 = n > 2 ? x1 + x_step : x1;
+            uint8_t *o0 = or_ + col * out_c, *o1 = n > 1 ? o0 + out_c : o0, *o2 = n > 2 ? o1 + out_c : o1;
             tail(x0, x1, x2, o0, o1, o2, w, 4 * gi, 4 * (gi + first), &bc);
             i += first;
             j++;
