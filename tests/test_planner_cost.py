@@ -19,31 +19,31 @@ def geom_of(graph, name):
 def test_pinned_fcnn_conv2_full_layer_tile():
     # conv2: 160x160x8 -> 80x80x8, 3x3 s2, the simd path in 4-channel x 4-pixel blocks. Window
     # row = 3 x 8 = 24 bytes = 6 steps of 24 cycles: 3 rows x 6 x 24 = 432, + 9 (first row) +
-    # 2 x 4 (further rows) + 16 x 3 requant + 4 x 3 stores + 26 = 535 per block and group.
+    # 2 x 4 (further rows) + 16 x 3 requant + 4 x 3 stores + 24 = 533 per block and group.
     # Rows of 80 pixels: 20 blocks, no tail; 80 x 20 blocks x 2 groups = 3,200 items / 8 cores =
-    # 400 x 535 = 214,000, + 1,600 blocks / 8 = 200 x 28 = 5,600: 219,600; x 1.10 TCDM
-    # contention + 300 tile overhead = 241,860.
+    # 400 x 533 = 213,200, + 1,600 blocks / 8 = 200 x 28 = 5,600: 218,800; x 1.10 TCDM
+    # contention + 300 tile overhead = 240,980.
     g = geom_of(fcnn_graph(), "conv2")
-    assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(241_860)
+    assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(240_980)
     # on one core: no contention, all 3,200 items and 1,600 blocks
-    assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(3200 * 535 + 1600 * 28 + 300)
+    assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(3200 * 533 + 1600 * 28 + 300)
     # a row of 42 pixels: 9 blocks of 4 and two 3-pixel blocks (each 3 x (2 + 114) + 48 + 56 =
-    # 452, its call 3 x 32): 10 rows x 11 blocks x 2 groups = 220 items / 8 = 28 x (9 x 535 +
+    # 452, its call 3 x 32): 10 rows x 11 blocks x 2 groups = 220 items / 8 = 28 x (9 x 533 +
     # 2 x 452) / 11; 110 blocks / 8 = 14 x (9 x 28 + 2 x 96) / 11; x 1.10 + 300
     assert cost.tile_compute_cycles(g, 10, 42, 8, 8) == pytest.approx(
-        1.10 * (28 * (9 * 535 + 2 * 452) / 11 + 14 * (9 * 28 + 2 * 96) / 11) + 300)
+        1.10 * (28 * (9 * 533 + 2 * 452) / 11 + 14 * (9 * 28 + 2 * 96) / 11) + 300)
     # 41 pixels: 8 blocks of 4 and three of 3; 5 pixels: one of 4 and one of 3 for the last one
     assert cost.tile_compute_cycles(g, 10, 41, 8, 8) == pytest.approx(
-        1.10 * (28 * (8 * 535 + 3 * 452) / 11 + 14 * (8 * 28 + 3 * 96) / 11) + 300)
-    assert cost.tile_compute_cycles(g, 8, 5, 8, 8) == pytest.approx(1.10 * (4 * (535 + 452) / 2 + 2 * (28 + 96) / 2) + 300)
+        1.10 * (28 * (8 * 533 + 3 * 452) / 11 + 14 * (8 * 28 + 3 * 96) / 11) + 300)
+    assert cost.tile_compute_cycles(g, 8, 5, 8, 8) == pytest.approx(1.10 * (4 * (533 + 452) / 2 + 2 * (28 + 96) / 2) + 300)
 
 
 def test_pinned_fcnn_conv5_full_layer_tile():
-    # conv5: 1x1, 32 -> 32 on 20x20. Window = 32 bytes = 8 steps of 24: 192 + 9 + 48 + 12 + 26 =
-    # 287 per 4x4 block and group; 20 rows x 5 blocks x 8 groups = 800 items / 8 = 100 x 287 =
-    # 28,700, + 100 blocks / 8 = 13 x 28 = 364: 29,064; x 1.10 + 300 = 32,270.4.
+    # conv5: 1x1, 32 -> 32 on 20x20. Window = 32 bytes = 8 steps of 24: 192 + 9 + 48 + 12 + 24 =
+    # 285 per 4x4 block and group; 20 rows x 5 blocks x 8 groups = 800 items / 8 = 100 x 285 =
+    # 28,500, + 100 blocks / 8 = 13 x 28 = 364: 28,864; x 1.10 + 300 = 32,050.4.
     g = geom_of(fcnn_graph(), "conv5")
-    assert cost.tile_compute_cycles(g, 20, 20, 32, 8) == pytest.approx(32_270.4)
+    assert cost.tile_compute_cycles(g, 20, 20, 32, 8) == pytest.approx(32_050.4)
 
 
 def test_pinned_single_channel_layer1_tile():

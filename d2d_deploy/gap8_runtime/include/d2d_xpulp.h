@@ -448,10 +448,10 @@ typedef struct d2d_conv4x4 {
 typedef char d2d_conv4x4_offsets_ok[(offsetof(d2d_conv4x4_t, groups) == 20 && offsetof(d2d_conv4x4_t, x_jump) == 48
                                      && offsetof(d2d_conv4x4_t, o_back) == 76
                                      && offsetof(d2d_conv4x4_t, rows_m1) == 116) ? 1 : -1];
-/* the 4 accumulators of channel c (pixels 0..3): s0-s3, s4-s7, s8-s11, t3-t6; kappa a5,
- * lambda a6, shift a3, hi a4, lo gp */
-#define D2D_XPULP_C4_REQ(a, b, c, d, off, clamp)                                         \
-    "lw a5, " off "(a1)\n\tlw a6, " off "(a2)\n\t"                                       \
+/* the 4 accumulators of channel c (pixels 0..3): s0-s3, s4-s7, s8-s11, t3-t6; kappa a5 and
+ * lambda a6 loaded with p.lw post-increment through a1, a2; shift a3, hi a4, lo gp */
+#define D2D_XPULP_C4_REQ(a, b, c, d, clamp)                                              \
+    ".insn i 0x0b, 2, a5, a1, 4\n\t.insn i 0x0b, 2, a6, a2, 4\n\t"                         \
     "mul " a ", " a ", a5\n\tmul " b ", " b ", a5\n\tmul " c ", " c ", a5\n\tmul " d ", " d ", a5\n\t" \
     ".insn r 0x5b, 2, 0x20, " a ", a6, a3\n\t.insn r 0x5b, 2, 0x20, " b ", a6, a3\n\t"   \
     ".insn r 0x5b, 2, 0x20, " c ", a6, a3\n\t.insn r 0x5b, 2, 0x20, " d ", a6, a3\n\t"   \
@@ -521,12 +521,12 @@ typedef char d2d_conv4x4_offsets_ok[(offsetof(d2d_conv4x4_t, groups) == 20 && of
             "lw a1, 52(a0)\n\tlw a2, 56(a0)\n\tlw a3, 64(a0)\n\t"                        \
             "add a7, a7, a1\n\tadd t0, t0, a2\n\t"                                       \
             "lw a1, 12(a0)\n\tlw a2, 16(a0)\n\tlw a4, 72(a0)\n\t" load_lo                 \
-            D2D_XPULP_C4_REQ("s0", "s1", "s2", "s3", "0", clamp)                        \
-            D2D_XPULP_C4_REQ("s4", "s5", "s6", "s7", "4", clamp)                        \
-            D2D_XPULP_C4_REQ("s8", "s9", "s10", "s11", "8", clamp)                      \
-            D2D_XPULP_C4_REQ("t3", "t4", "t5", "t6", "12", clamp)                       \
+            D2D_XPULP_C4_REQ("s0", "s1", "s2", "s3", clamp)                        \
+            D2D_XPULP_C4_REQ("s4", "s5", "s6", "s7", clamp)                        \
+            D2D_XPULP_C4_REQ("s8", "s9", "s10", "s11", clamp)                      \
+            D2D_XPULP_C4_REQ("t3", "t4", "t5", "t6", clamp)                       \
             reload_wback                                                                 \
-            "addi a1, a1, 16\n\taddi a2, a2, 16\n\tlw a5, 60(a0)\n\tlw a6, 76(a0)\n\t"    \
+            "lw a5, 60(a0)\n\tlw a6, 76(a0)\n\t"                                         \
             "sw a1, 12(a0)\n\tsw a2, 16(a0)\n\t"                                         \
             D2D_XPULP_C4_STORE("t3", "s8", "s4", "s0", "a5")                            \
             D2D_XPULP_C4_STORE("t4", "s9", "s5", "s1", "a5")                            \
