@@ -211,10 +211,12 @@ def test_gvsoc_catches_a_changed_weight_byte(fault_base, workdir):
     assert "first mismatch" in _caught(graph, project)
 
 
-# A removed load wait is not in this list: with the DMA ring of d2d_exec.c the transfers of a
-# tile finish on GVSoC before its compute starts, so the output stays exact there; the host
-# rung, whose DMA copies only at the wait and poisons until then, catches it
-# (tests/test_codegen_dma.py).
+def test_gvsoc_catches_a_removed_load_wait(fault_base, workdir):
+    # the gvsoc backend starts a tile's transfers only at the kernel's d2d_dma_kick (or a
+    # wait): without the wait the first tile computes from L1 bytes never loaded
+    graph, project = _mutated(fault_base, workdir, "wait", "d2d_exec.c",
+                              lambda t: t.replace("wait_all(&ring, &load_jobs[set]);", ""))
+    assert "first mismatch" in _caught(graph, project)
 
 
 def test_gvsoc_catches_a_prefetch_into_the_slot_being_read(fault_base, workdir):

@@ -5,7 +5,7 @@
  *              the barrier a core running ahead sees an old value);
  *              2D DMA both ways against a CPU copy, with an L2 stride of 40 and of 40,000 B
  *              (over mchan's 15-bit stride field: pushed row by row); 40 outstanding 1D jobs (more than mchan's
- *              16 counters: the oldest complete early) each waited for once; counters move.
+ *              16 counters, each kicked: the oldest complete early) each waited for once; counters move.
  *              Prints "gvsoc runtime ok", exit 0; else names the failed check, exit 1.
  *   2 reissue  issues a job twice without its wait (the runtime stops with status 3)
  *   3 unissued waits on a job never issued (status 3)
@@ -98,10 +98,12 @@ static int test_ok(void)
         for (uint32_t k = 0; k < CHUNK; k++)
             l2_wide_src[r * WIDE_STRIDE + k] = (uint8_t)(r * 31u + k * 5u + 1u);
     CHECK(dma_2d_round_trip(l1 + 64, l2_wide_src, l2_wide_dst, WIDE_ROWS, WIDE_STRIDE) == 0);
-    /* more jobs in flight than counters */
+    /* more jobs in flight than counters: each started at once by a kick (else they wait in
+     * the backend's queue, which starts them only when it is full or at a wait) */
     for (uint32_t k = 0; k < JOBS; k++) {
         memset(l1 + 1024 + 16 * k, (int)k, 16);
         d2d_dma_l1_to_l2_async(&many[k], l2_many + 16 * k, l1 + 1024 + 16 * k, 16);
+        d2d_dma_kick();
     }
     for (uint32_t k = 0; k < JOBS; k++)
         d2d_dma_wait(&many[k]);

@@ -31,7 +31,8 @@
  * it is a no-op and cannot order work between core ids).
  *
  * DMA direction names: "l2" is the external (L2) side, "l1" the cluster-local side. Jobs are
- * started by the *_async calls and completed by d2d_dma_wait; one job = one transfer; the job
+ * issued by the *_async calls, start no later than the next d2d_dma_kick or d2d_dma_wait of
+ * the issuing core, and are completed by d2d_dma_wait; one job = one transfer; the job
  * struct must stay alive and untouched until its wait, and may be reused after it. Sizes:
  * GAP8's cluster DMA (mchan) encodes sizes in 16 bits, so every transfer's total bytes and a
  * 2D transfer's L2 stride are <= 65535 (host/rv32 check this and abort with a message, so a
@@ -120,6 +121,12 @@ void d2d_dma_l2_to_l1_2d_async(d2d_dma_job_t *job, void *l1, const void *l2, uin
 void d2d_dma_l1_to_l2_2d_async(d2d_dma_job_t *job, void *l2, const void *l1, uint32_t count,
                                uint32_t chunk, uint32_t l2_stride);
 void d2d_dma_wait(d2d_dma_job_t *job);
+/* Start every transfer the calling core (the cluster master) has issued and not started.
+ * gvsoc: the *_async calls only queue their commands, and a conv kernel kicks them on core 0
+ * once its own code is in the icache (the cluster's instruction refills and the DMA share one
+ * path to L2); a wait on a queued job kicks first. host/rv32/pmsis start transfers at issue:
+ * nothing to do. Either way a kick only moves the start earlier, never the data's use. */
+void d2d_dma_kick(void);
 
 /* ---- L3 (HyperRAM) <-> L2 ------------------------------------------------------------
  * L3 is a memory of its own, addressed by byte offsets from 0 (the plan's L3 addresses). The

@@ -8,7 +8,9 @@
  * and pixels of the same class (the interior, the top row, the left column, ...) are blocked
  * together, three at a time, through the same inner loop. The work is shared out as
  * (3-pixel block, 4-channel group) items. With D2D_USE_XPULP a block's unclipped window is one
- * asm block of nested hardware loops (D2D_HWLOOP_CONV4X3 in d2d_xpulp.h).
+ * asm block of nested hardware loops (D2D_HWLOOP_CONV4X3 in d2d_xpulp.h). Core 0 starts the
+ * tile's transfers (d2d_dma_kick) after its first interior block, when the block code is in
+ * the icache.
  */
 #include <string.h>
 
@@ -82,6 +84,8 @@ typedef struct {
     int32_t col, cols;
     int32_t x_step, o_step; /* to the next pixel of a row */
     int32_t x_row, o_row;   /* from a row's first pixel to the next row's first pixel */
+    int32_t kick;           /* 1: start the tile's transfers (d2d_dma_kick) after the first
+                               block, once the block code is in the icache (core 0) */
 } d2d_pixel_run_t;
 
 /* Next pixel of a rectangle walk into (X, O); the walk advances only while pixels remain,
@@ -164,6 +168,8 @@ D2D_INLINE void conv_blocks_xpulp(const d2d_pixel_run_t *run, const int8_t *w, c
         if (left > 1) D2D_TAKE_PIXEL(p1x, p1o); else { p1x = p0x; p1o = p0o; }
         if (left > 2) D2D_TAKE_PIXEL(p2x, p2o); else { p2x = p1x; p2o = p1o; }
         conv_groups_xpulp(p0x, p1x, p2x, p0o, p1o, p2o, w, c_begin, c_stop, bc, sgn, lo0);
+        if (run->kick && left == run->n)
+            d2d_dma_kick();
     }
 }
 
@@ -322,6 +328,8 @@ D2D_INLINE void conv_run_4x3(const d2d_window_t *win, const d2d_pixel_run_t *run
                 }
             }
         }
+        if (run->kick && left == run->n)
+            d2d_dma_kick();
     }
 }
 
@@ -491,6 +499,7 @@ static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8
             void (*fn)(D2D_RUN_ARGS);
             d2d_pixel_run_t run;
             window_class(g, 0, kh, 0, kw, sgn, rq->lo == 0, &win, &fn);
+            run.kick = core_id == 0;
             run.n = last - first;
             run.c_lo = 0;
             run.c_hi = out_c;
@@ -522,6 +531,8 @@ static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8
             g1 = g0 < groups ? g0 + 1 : groups;
             d2d_split((n_border + 2) / 3, core_id % parts, parts, &b0, &b1);
         }
+        if (core_id == 0)
+            d2d_dma_kick(); /* core 0 had no interior block (else a no-op) */
         if (g1 <= g0 || b1 <= b0 || n_border == 0)
             return;
         first = 3 * b0;

@@ -279,7 +279,7 @@ D2D_NOINLINE void c1_row_s8(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, in, w, rq, out, o
  * c1_row_* when the tile is at least 4 columns wide and every window starts within 2 columns
  * of it (pad_left <= 2, out_w <= in_w - 1 + pad_left), else per pixel and channel, scalar. */
 static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
-                          uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn)
+                          uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn, int kick)
 {
     const int32_t out_w = g->out_w, out_c = g->out_c;
     int32_t ow_lo, ow_hi;
@@ -287,6 +287,9 @@ static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int
     const int32_t ow_end = ow_hi > ow_lo ? ow_hi - 1 : ow_lo;
     void (*row)(D2D_C1_ROW_ARGS) = sgn ? (rq->lo == 0 ? c1_row_s8_lo0 : c1_row_s8) : (rq->lo == 0 ? c1_row_u8_lo0 : c1_row_u8);
     const int words = g->in_w >= 4 && g->pad_left <= 2 && out_w <= g->in_w + g->pad_left;
+    if (kick) /* start the tile's transfers (d2d_dma_kick): here, not after the first row,
+               * measured the faster on GVSoC */
+        d2d_dma_kick();
     for (int32_t oh = oh_begin; oh < oh_end; oh++) {
         uint8_t *o = out + oh * out_w * out_c;
         if (words)
@@ -311,10 +314,12 @@ D2D_INLINE void conv_c1(const d2d_tile_geom_t *g, const uint8_t *in, const int8_
     }
     d2d_split(g->out_h, core_id, n_cores, &oh_begin, &oh_end);
 #ifdef D2D_USE_XPULP
-    conv_c1_xpulp(g, in, w, rq, out, oh_begin, oh_end, sgn);
+    conv_c1_xpulp(g, in, w, rq, out, oh_begin, oh_end, sgn, core_id == 0);
 #else
     const int32_t out_w = g->out_w, out_c = g->out_c;
     int32_t ow_lo, ow_hi;
+    if (core_id == 0) /* start the tile's transfers (d2d_dma_kick) */
+        d2d_dma_kick();
     const d2d_plane_fn fn = sgn ? (rq->lo == 0 ? plane_c1_s8_lo0 : plane_c1_s8)
                                 : (rq->lo == 0 ? plane_c1_u8_lo0 : plane_c1_u8);
     d2d_interior_cols_3x3(g, &ow_lo, &ow_hi);
@@ -375,6 +380,8 @@ D2D_INLINE void dwconv(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t
         return;
     }
     d2d_interior_cols_3x3(g, &ow_lo, &ow_hi);
+    if (core_id == 0) /* start the tile's transfers (d2d_dma_kick) */
+        d2d_dma_kick();
     for (int32_t c = 0; c < C; c++) {
         for (int32_t oh = oh_begin; oh < oh_end; oh++) {
             uint8_t *o = out + oh * out_w * C;

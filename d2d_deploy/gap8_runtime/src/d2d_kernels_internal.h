@@ -14,6 +14,7 @@
 #include <stdint.h>
 
 #include "d2d_kernels.h"
+#include "d2d_runtime.h" /* d2d_dma_kick: the conv kernels start the tile's transfers */
 
 #if defined(__GNUC__)
 #define D2D_INLINE static inline __attribute__((always_inline))

@@ -9,12 +9,14 @@
  * keep their DMA commands. Loads for tile i form job set i % 2 (so tile i+1's prefetch never
  * waits on tile i's), stores store set i % 2; a set is a run of ring sequence numbers and is
  * waited for all together.
- * Why the transfers start after the bookkeeping, right before the fork: on GAP8 the cluster
- * reaches L2 through one path (GVSoC gap8_revc: cluster_ico, 4 B/cycle) shared by the DMA,
- * the instruction cache refills and the cores' loads, and the DMA keeps up to 8 bursts of
- * 256 B queued on it, so any L2 access of a core while a transfer runs waits up to ~500
- * cycles. Reading the tables (L2) and running the loop's cold code before the transfers
- * start keeps that wait off the master's path.
+ * Why the transfers are issued after the bookkeeping, right before the fork, and started
+ * (d2d_dma_kick, d2d_runtime.h) by the kernel on core 0: on GAP8 the cluster reaches L2
+ * through one path (GVSoC gap8_revc: cluster_ico, 4 B/cycle) shared by the DMA, the
+ * instruction cache refills and the cores' loads, and the DMA keeps up to 8 bursts of 256 B
+ * queued on it, so any L2 access of a core while a transfer runs waits up to ~500 cycles.
+ * Reading the tables (L2) and running the loop's and the kernel's cold code before the
+ * transfers start keeps that wait off every core's path. The kernels that do not kick (pool,
+ * add, linear, decode) are kicked by their wrapper here.
  */
 #include "d2d_exec.h"
 
@@ -205,6 +207,7 @@ int d2d_exec_tiles(const d2d_layer_t *L, uint8_t *const *tensors, uint32_t first
         t0 = d2d_perf_read();
         d2d_team_fork(L->n_cores, L->kernel, &call);
         perf->kernel += d2d_perf_read() - t0;
+        d2d_dma_kick(); /* what the kernel did not start (a core 0 without work) */
         if (L->buffers == 1) {
             xfer_out(&ring, &store_jobs[0], out + cur->t.xout_off, l1 + L->l1.y[0], &cur->s.xout);
             if (i + 1 < end) {
@@ -249,27 +252,38 @@ D2D_CALL_CONV(d2d_call_conv2d_c1_s8_s8, d2d_conv2d_c1_s8_s8, int8_t)
 D2D_CALL_CONV(d2d_call_dwconv2d_u8_s8, d2d_dwconv2d_u8_s8, uint8_t)
 D2D_CALL_CONV(d2d_call_dwconv2d_s8_s8, d2d_dwconv2d_s8_s8, int8_t)
 
+/* For the wrappers of kernels that do not start the tile's transfers themselves. */
+static void kick_on_master(void)
+{
+    if (d2d_core_id() == 0)
+        d2d_dma_kick();
+}
+
 void d2d_call_maxpool_u8(void *arg)
 {
     const d2d_call_t *c = (const d2d_call_t *)arg;
+    kick_on_master();
     d2d_maxpool_u8(c->g, (const uint8_t *)c->x0, (uint8_t *)c->y, d2d_core_id(), d2d_n_cores());
 }
 
 void d2d_call_maxpool_s8(void *arg)
 {
     const d2d_call_t *c = (const d2d_call_t *)arg;
+    kick_on_master();
     d2d_maxpool_s8(c->g, (const int8_t *)c->x0, (int8_t *)c->y, d2d_core_id(), d2d_n_cores());
 }
 
 void d2d_call_avgpool_u8(void *arg)
 {
     const d2d_call_t *c = (const d2d_call_t *)arg;
+    kick_on_master();
     d2d_avgpool_u8(c->g, (const uint8_t *)c->x0, &c->rq, c->y, d2d_core_id(), d2d_n_cores());
 }
 
 void d2d_call_avgpool_s8(void *arg)
 {
     const d2d_call_t *c = (const d2d_call_t *)arg;
+    kick_on_master();
     d2d_avgpool_s8(c->g, (const int8_t *)c->x0, &c->rq, c->y, d2d_core_id(), d2d_n_cores());
 }
 
@@ -278,6 +292,7 @@ void d2d_call_avgpool_s8(void *arg)
     {                                                                                            \
         const d2d_call_t *c = (const d2d_call_t *)arg;                                           \
         const d2d_tile_geom_t *g = c->g;                                                  \
+        kick_on_master();                                                                        \
         kernel((const t0 *)c->x0, (const t1 *)c->x1, c->y, (uint32_t)g->out_h * g->out_w * g->out_c, \
                &c->layer->add, d2d_core_id(), d2d_n_cores());                                    \
     }
@@ -290,6 +305,7 @@ D2D_CALL_ADD(d2d_call_add_s8_s8, d2d_add_s8_s8, int8_t, int8_t)
 void d2d_call_linear_u8_s8(void *arg)
 {
     const d2d_call_t *c = (const d2d_call_t *)arg;
+    kick_on_master();
     const d2d_tile_geom_t *g = c->g;
     d2d_linear_u8_s8((const uint8_t *)c->x0, (uint32_t)g->in_h * g->in_w * g->in_c, c->w, &c->rq, g->out_c, c->y,
                      d2d_core_id(), d2d_n_cores());
@@ -298,6 +314,7 @@ void d2d_call_linear_u8_s8(void *arg)
 void d2d_call_linear_s8_s8(void *arg)
 {
     const d2d_call_t *c = (const d2d_call_t *)arg;
+    kick_on_master();
     const d2d_tile_geom_t *g = c->g;
     d2d_linear_s8_s8((const int8_t *)c->x0, (uint32_t)g->in_h * g->in_w * g->in_c, c->w, &c->rq, g->out_c, c->y,
                      d2d_core_id(), d2d_n_cores());
@@ -307,6 +324,7 @@ void d2d_call_linear_s8_s8(void *arg)
 void d2d_call_decode_s8(void *arg)
 {
     const d2d_call_t *c = (const d2d_call_t *)arg;
+    kick_on_master();
     const d2d_tile_geom_t *g = c->g;
     d2d_decode_s8((const int8_t *)c->x0, g->in_h, g->in_w, c->lut, c->layer->d_max_mm, c->layer->cell_px,
                   (int32_t *)c->y);

@@ -244,6 +244,11 @@ void d2d_dma_l1_to_l2_2d_async(d2d_dma_job_t *job, void *l2, const void *l1, uin
               "d2d_dma_l1_to_l2_2d_async");
 }
 
+void d2d_dma_kick(void)
+{
+    /* transfers are issued (poisoned, in flight) at their *_async call */
+}
+
 void d2d_dma_wait(d2d_dma_job_t *job)
 {
     uint32_t t0 = d2d_perf_read();

@@ -25,6 +25,13 @@
  *    what orders them. When all 16 counters are in use, the oldest outstanding job is
  *    completed early (counted in d2d_gvsoc_dma_forced_waits) so the allocation cannot
  *    deadlock; its later d2d_dma_wait returns at once.
+ *  - Deferred start (d2d_dma_kick): the *_async calls only queue their commands in L1; the
+ *    kick (a kernel's, once its code is in the icache), a wait on a queued job, or a full
+ *    queue pushes them to mchan. Why: the cluster reaches L2 through one 4 B/cycle path
+ *    shared by the DMA, the icache refills and the cores' loads, and mchan keeps up to 8
+ *    bursts of 256 B queued on it, so an icache miss while a transfer runs waits up to ~500
+ *    cycles; started from the tile loop, the transfers met the loop's and the kernel's cold
+ *    code after them at every tile.
  *  - Counters: RI5CY PCCR 0 cycles, 1 instructions, 2 load stalls, all enabled and running
  *    on every core from boot. d2d_perf_read = core 0's cycles; d2d_perf_dma = cycles core 0
  *    spent inside d2d_dma_wait (waiting for transfers).
@@ -62,8 +69,15 @@
 #define STACK_PAINT 0x57ac57acu
 
 #define JOB_ISSUED 0x6a0b1500u /* | counter id */
+#define JOB_QUEUED (JOB_ISSUED + DMA_COUNTERS) /* in the queue, not yet pushed to mchan */
 #define JOB_DONE 0x0d0e0d0eu
 #define JOB_DONE_EARLY 0x0d0ea71eu
+
+/* A queued transfer: its mchan command words (w2d = 0: a 1D command). */
+typedef struct {
+    d2d_dma_job_t *job;
+    uint32_t cmd, l1, l2, w2d;
+} dma_command_t;
 
 /* The L1 control block (at L1_BASE; all cores read and write it). */
 typedef struct {
@@ -79,6 +93,8 @@ typedef struct {
     int32_t in_fork;
     d2d_dma_job_t *dma_owner[DMA_COUNTERS];
     uint32_t dma_seq[DMA_COUNTERS];
+    uint32_t dma_queued; /* commands in dma_queue, started by the next d2d_dma_kick */
+    dma_command_t dma_queue[DMA_COUNTERS];
 } l1_ctrl_t;
 
 #define CTRL ((l1_ctrl_t *)L1_BASE)
@@ -325,7 +341,7 @@ static void __attribute__((noinline, cold)) dma_refuse(const d2d_dma_job_t *job,
                                                        uint32_t chunk, uint32_t stride)
 {
     const char *what = dma_call_name[call];
-    if (job->state - JOB_ISSUED < DMA_COUNTERS)
+    if (job->state - JOB_ISSUED <= DMA_COUNTERS)
         fail("%s: job %p issued again before its d2d_dma_wait", what, (const void *)job);
     if (rows * chunk == 0 || rows * chunk > D2D_DMA_MAX_BYTES)
         fail("%s: %u bytes is outside 1..%u", what, rows * chunk, (uint32_t)D2D_DMA_MAX_BYTES);
@@ -364,31 +380,73 @@ static void __attribute__((noinline)) dma_push_rows(uint32_t l1, uint32_t l2, ui
     }
 }
 
-/* call: bit 0 = EXT2LOC (L2 -> L1), bit 1 = 2D (rows of chunk bytes, stride apart in L2). */
-static void __attribute__((noinline)) dma_issue(d2d_dma_job_t *job, uint32_t l1, uint32_t l2, uint32_t call,
-                                                uint32_t rows, uint32_t chunk, uint32_t stride)
+/* Allocate a counter (reading CMD) for `job`, whose command words follow on the same one. */
+static inline uint32_t counter_take(d2d_dma_job_t *job)
 {
-    uint32_t bytes = rows * chunk, ext2loc = call & 1u;
-    if (job->state - JOB_ISSUED < DMA_COUNTERS || bytes - 1u >= D2D_DMA_MAX_BYTES ||
-        ((call & 2u) && (chunk > stride || stride > D2D_DMA_MAX_BYTES)))
-        dma_refuse(job, call, rows, chunk, stride);
     if (CTRL->dma_busy == DMA_COUNTERS)
         dma_free_oldest();
     uint32_t tid = REG32(DMA_CMD);
     __asm__ volatile("" ::: "memory");
-    if ((call & 2u) && stride > DMA_2D_STRIDE_MAX) {
-        dma_push_rows(l1, l2, ext2loc, rows, chunk, stride);
-    } else {
-        REG32(DMA_CMD) = bytes | (ext2loc << 16) | (1u << 17) | ((call & 2u) << 17);
-        REG32(DMA_CMD) = l1;
-        REG32(DMA_CMD) = l2;
-        if (call & 2u)
-            REG32(DMA_CMD) = (stride << 16) | chunk;
-    }
     CTRL->dma_owner[tid] = job;
     CTRL->dma_busy++;
     CTRL->dma_seq[tid] = CTRL->dma_next_seq++;
     job->state = JOB_ISSUED + tid;
+    return tid;
+}
+
+/* The smallest queued transfer goes first: the kick's own code after its first command is
+ * fetched (one icache line at a time, from L2) while that transfer runs, and a small one is
+ * over before it can delay the fetch; the others then find that code in the icache. */
+void d2d_dma_kick(void)
+{
+    l1_ctrl_t *c = CTRL;
+    const uint32_t n = c->dma_queued;
+    if (n == 0)
+        return;
+    uint32_t first = 0;
+    for (uint32_t i = 1; i < n; i++)
+        if ((c->dma_queue[i].cmd & 0xffffu) < (c->dma_queue[first].cmd & 0xffffu))
+            first = i;
+    const dma_command_t t = c->dma_queue[first];
+    c->dma_queue[first] = c->dma_queue[0];
+    c->dma_queue[0] = t;
+    for (uint32_t i = 0; i < n; i++) {
+        const dma_command_t *q = &c->dma_queue[i];
+        counter_take(q->job);
+        REG32(DMA_CMD) = q->cmd;
+        REG32(DMA_CMD) = q->l1;
+        REG32(DMA_CMD) = q->l2;
+        if (q->w2d != 0)
+            REG32(DMA_CMD) = q->w2d;
+    }
+    c->dma_queued = 0;
+}
+
+/* call: bit 0 = EXT2LOC (L2 -> L1), bit 1 = 2D (rows of chunk bytes, stride apart in L2).
+ * Queued for the next kick, except a 2D transfer of rows too far apart for mchan's 2D fields,
+ * which starts at once (its rows are pushed one by one). */
+static void __attribute__((noinline)) dma_issue(d2d_dma_job_t *job, uint32_t l1, uint32_t l2, uint32_t call,
+                                                uint32_t rows, uint32_t chunk, uint32_t stride)
+{
+    const uint32_t ext2loc = call & 1u, is_2d = call & 2u;
+    if (job->state - JOB_ISSUED <= DMA_COUNTERS || rows * chunk - 1u >= D2D_DMA_MAX_BYTES ||
+        (is_2d && (chunk > stride || stride > D2D_DMA_MAX_BYTES)))
+        dma_refuse(job, call, rows, chunk, stride);
+    if (is_2d && stride > DMA_2D_STRIDE_MAX) {
+        d2d_dma_kick(); /* keep the issue order */
+        counter_take(job);
+        dma_push_rows(l1, l2, ext2loc, rows, chunk, stride);
+        return;
+    }
+    if (CTRL->dma_queued == DMA_COUNTERS)
+        d2d_dma_kick();
+    dma_command_t *q = &CTRL->dma_queue[CTRL->dma_queued++];
+    q->job = job;
+    q->cmd = rows * chunk | (ext2loc << 16) | (1u << 17) | (is_2d << 17);
+    q->l1 = l1;
+    q->l2 = l2;
+    q->w2d = is_2d ? (stride << 16) | chunk : 0u;
+    job->state = JOB_QUEUED;
 }
 
 void d2d_dma_l2_to_l1_async(d2d_dma_job_t *job, void *l1, const void *l2, uint32_t bytes)
@@ -415,6 +473,8 @@ void d2d_dma_l1_to_l2_2d_async(d2d_dma_job_t *job, void *l2, const void *l1, uin
 
 void d2d_dma_wait(d2d_dma_job_t *job)
 {
+    if (job->state == JOB_QUEUED)
+        d2d_dma_kick();
     if (job->state == JOB_DONE_EARLY) {
         job->state = JOB_DONE;
         return;

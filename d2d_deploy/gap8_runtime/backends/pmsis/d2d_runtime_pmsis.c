@@ -125,6 +125,11 @@ void d2d_dma_l1_to_l2_2d_async(d2d_dma_job_t *job, void *l2, const void *l1, uin
                      PI_CL_DMA_DIR_LOC2EXT, &job->cmd);
 }
 
+void d2d_dma_kick(void)
+{
+    /* pi_cl_dma_cmd starts each transfer at once */
+}
+
 void d2d_dma_wait(d2d_dma_job_t *job)
 {
     pi_cl_dma_cmd_wait(&job->cmd);
