@@ -287,8 +287,7 @@ static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int
     const int32_t ow_end = ow_hi > ow_lo ? ow_hi - 1 : ow_lo;
     void (*row)(D2D_C1_ROW_ARGS) = sgn ? (rq->lo == 0 ? c1_row_s8_lo0 : c1_row_s8) : (rq->lo == 0 ? c1_row_u8_lo0 : c1_row_u8);
     const int words = g->in_w >= 4 && g->pad_left <= 2 && out_w <= g->in_w + g->pad_left;
-    if (kick) /* start the tile's transfers (d2d_dma_kick): here, not after the first row,
-               * measured the faster on GVSoC */
+    if (kick) /* start the tile's transfers (d2d_dma_kick; after the first row measured no faster) */
         d2d_dma_kick();
     for (int32_t oh = oh_begin; oh < oh_end; oh++) {
         uint8_t *o = out + oh * out_w * out_c;
