@@ -62,10 +62,18 @@ static void d2d_fail(const char *fmt, ...)
     abort();
 }
 
-/* Jobs issued and not yet waited for, in issue order: each holds a DMA counter until its
- * wait, complete or not (as on GAP8). */
-static d2d_dma_job_t *outstanding[D2D_DMA_MAX_OUTSTANDING];
-static uint32_t n_outstanding;
+/* Jobs issued and not yet waited for, in issue order, complete or not: a DMA job holds one of
+ * the DMA's counters until its wait (as on GAP8); L3 jobs are listed the same way. */
+typedef struct {
+    void **job;
+    uint32_t n;
+} inflight_t;
+
+#define D2D_L3_MAX_OUTSTANDING 16u /* in-flight L3 transfers checked against each other */
+
+static void *dma_jobs[D2D_DMA_MAX_OUTSTANDING], *l3_jobs[D2D_L3_MAX_OUTSTANDING];
+static inflight_t dma_inflight = {dma_jobs, 0};
+static inflight_t l3_inflight = {l3_jobs, 0};
 static uint32_t poison_state = 0x2545f491u, random_state; /* random_state 0: completion at wait only */
 
 static uint32_t xorshift(uint32_t *s)
@@ -93,12 +101,27 @@ static void dma_random_init(void)
         d2d_print("d2d runtime: DMA jobs complete in random order (seed %lu)\n", (unsigned long)seed);
 }
 
-static uint32_t outstanding_index(const d2d_dma_job_t *job)
+static uint32_t inflight_index(const inflight_t *l, const void *job)
 {
     uint32_t k;
-    for (k = 0; k < n_outstanding && outstanding[k] != job; k++)
+    for (k = 0; k < l->n && l->job[k] != job; k++)
         ;
-    return k; /* n_outstanding: not outstanding */
+    return k; /* l->n: not in flight */
+}
+
+static void inflight_remove(inflight_t *l, uint32_t k)
+{
+    for (; k + 1 < l->n; k++)
+        l->job[k] = l->job[k + 1];
+    l->n--;
+}
+
+/* Random mode: half the time one in-flight job, picked at random, to complete now; else NULL. */
+static void *inflight_pick(const inflight_t *l)
+{
+    if (random_state != 0 && l->n > 0 && (xorshift(&random_state) & 1u))
+        return l->job[xorshift(&random_state) % l->n];
+    return NULL;
 }
 
 /* The transfer itself: the source is read now, as the engine would at completion. */
@@ -166,11 +189,9 @@ void d2d_l1_deinit(void)
 /* Random mode: maybe complete one outstanding job now, ahead of its wait. */
 static void dma_maybe_complete_one(void)
 {
-    if (random_state != 0 && n_outstanding > 0 && (xorshift(&random_state) & 1u)) {
-        d2d_dma_job_t *job = outstanding[xorshift(&random_state) % n_outstanding];
-        if (job->state == D2D_JOB_ISSUED)
-            dma_complete(job);
-    }
+    d2d_dma_job_t *job = (d2d_dma_job_t *)inflight_pick(&dma_inflight);
+    if (job != NULL && job->state == D2D_JOB_ISSUED)
+        dma_complete(job);
 }
 
 /* Start `count` rows of `chunk` bytes: poison the destination, record the copy for later. */
@@ -183,14 +204,14 @@ static void dma_issue(d2d_dma_job_t *job, uint8_t *dst, const uint8_t *src, uint
     if (count == 0 || chunk == 0 || (uint64_t)count * chunk > D2D_DMA_MAX_BYTES)
         d2d_fail("%s: %lu x %lu bytes is outside 1..%u bytes", what, (unsigned long)count,
                  (unsigned long)chunk, D2D_DMA_MAX_BYTES);
-    if (outstanding_index(job) < n_outstanding)
+    if (inflight_index(&dma_inflight, job) < dma_inflight.n)
         d2d_fail("%s: job %p reused before its wait", what, (void *)job);
     dma_maybe_complete_one();
-    if (n_outstanding == D2D_DMA_MAX_OUTSTANDING)
+    if (dma_inflight.n == D2D_DMA_MAX_OUTSTANDING)
         d2d_fail("%s: a transfer beyond the %u outstanding ones the DMA has counters for (GAP8 would "
                  "stall the issuing core forever); wait for one first", what, (unsigned)D2D_DMA_MAX_OUTSTANDING);
-    for (uint32_t k = 0; k < n_outstanding; k++) {
-        const d2d_dma_job_t *o = outstanding[k];
+    for (uint32_t k = 0; k < dma_inflight.n; k++) {
+        const d2d_dma_job_t *o = (const d2d_dma_job_t *)dma_inflight.job[k];
         const uint8_t *o_l1 = o->to_l1 ? o->dst : o->src;
         if ((to_l1 || o->to_l1) && l1 < o_l1 + (size_t)o->count * o->chunk && o_l1 < l1 + (size_t)count * chunk)
             d2d_fail("%s: its L1 bytes overlap those of a transfer still outstanding (%s L1), one of them "
@@ -207,7 +228,7 @@ static void dma_issue(d2d_dma_job_t *job, uint8_t *dst, const uint8_t *src, uint
     job->src_stride = src_stride;
     job->to_l1 = to_l1;
     job->state = D2D_JOB_ISSUED;
-    outstanding[n_outstanding++] = job;
+    dma_inflight.job[dma_inflight.n++] = job;
     dma_counter_total += d2d_perf_read() - t0;
 }
 
@@ -252,28 +273,22 @@ void d2d_dma_kick(void)
 void d2d_dma_wait(d2d_dma_job_t *job)
 {
     uint32_t t0 = d2d_perf_read();
-    uint32_t k = outstanding_index(job);
-    if (k == n_outstanding)
+    uint32_t k = inflight_index(&dma_inflight, job);
+    if (k == dma_inflight.n)
         d2d_fail("d2d_dma_wait: job %p was not issued (or was already waited for)", (void *)job);
     dma_maybe_complete_one();
     if (job->state == D2D_JOB_ISSUED)
         dma_complete(job);
-    for (; k + 1 < n_outstanding; k++)
-        outstanding[k] = outstanding[k + 1];
-    n_outstanding--;
+    inflight_remove(&dma_inflight, k);
     job->state = D2D_JOB_WAITED;
     dma_counter_total += d2d_perf_read() - t0;
 }
 
 /* ---- L3: a separate block of memory, transfers completing at their wait like the DMA ---- */
 
-#define D2D_L3_MAX_OUTSTANDING 16u /* in-flight L3 transfers checked against each other */
-
 static const uint8_t *l3_image;
 static uint32_t l3_image_bytes, l3_size;
 static uint8_t *l3_mem;
-static d2d_l3_job_t *l3_outstanding[D2D_L3_MAX_OUTSTANDING];
-static uint32_t n_l3_outstanding;
 
 void d2d_l3_configure(const uint8_t *image, uint32_t image_bytes, uint32_t l3_bytes, uint8_t *scratch,
                       uint32_t scratch_bytes)
@@ -300,16 +315,8 @@ int d2d_l3_init(void)
     }
     memcpy(l3_mem, l3_image, l3_image_bytes);
     memset(l3_mem + l3_image_bytes, 0xa5, l3_size - l3_image_bytes); /* spilled activations: garbage until written */
-    n_l3_outstanding = 0;
+    l3_inflight.n = 0;
     return 0;
-}
-
-static uint32_t l3_outstanding_index(const d2d_l3_job_t *job)
-{
-    uint32_t k;
-    for (k = 0; k < n_l3_outstanding && l3_outstanding[k] != job; k++)
-        ;
-    return k;
 }
 
 static void l3_complete(d2d_l3_job_t *job)
@@ -320,11 +327,9 @@ static void l3_complete(d2d_l3_job_t *job)
 
 static void l3_maybe_complete_one(void)
 {
-    if (random_state != 0 && n_l3_outstanding > 0 && (xorshift(&random_state) & 1u)) {
-        d2d_l3_job_t *job = l3_outstanding[xorshift(&random_state) % n_l3_outstanding];
-        if (job->state == D2D_JOB_ISSUED)
-            l3_complete(job);
-    }
+    d2d_l3_job_t *job = (d2d_l3_job_t *)inflight_pick(&l3_inflight);
+    if (job != NULL && job->state == D2D_JOB_ISSUED)
+        l3_complete(job);
 }
 
 static int ranges_overlap(const uint8_t *a, const uint8_t *b, uint32_t n, uint32_t m)
@@ -341,14 +346,14 @@ static void l3_issue(d2d_l3_job_t *job, uint8_t *l2, uint32_t l3_addr, uint32_t 
     if (bytes == 0 || l3_addr > l3_size || bytes > l3_size - l3_addr)
         d2d_fail("%s: L3 bytes [%lu, %lu) outside the %lu B of L3", what, (unsigned long)l3_addr,
                  (unsigned long)l3_addr + bytes, (unsigned long)l3_size);
-    if (l3_outstanding_index(job) < n_l3_outstanding)
+    if (inflight_index(&l3_inflight, job) < l3_inflight.n)
         d2d_fail("%s: L3 job %p reused before its wait", what, (void *)job);
     l3_maybe_complete_one();
-    if (n_l3_outstanding == D2D_L3_MAX_OUTSTANDING)
+    if (l3_inflight.n == D2D_L3_MAX_OUTSTANDING)
         d2d_fail("%s: more than %u L3 transfers in flight", what, D2D_L3_MAX_OUTSTANDING);
     l3 = l3_mem + l3_addr;
-    for (uint32_t k = 0; k < n_l3_outstanding; k++) {
-        const d2d_l3_job_t *o = l3_outstanding[k];
+    for (uint32_t k = 0; k < l3_inflight.n; k++) {
+        const d2d_l3_job_t *o = (const d2d_l3_job_t *)l3_inflight.job[k];
         const uint8_t *o_l2 = o->to_l3 ? o->src : o->dst, *o_l3 = o->to_l3 ? o->dst : o->src;
         if (ranges_overlap(l2, o_l2, bytes, o->bytes) && (!to_l3 || !o->to_l3))
             d2d_fail("%s: its L2 bytes overlap those of an L3 transfer still in flight (%s L2): wait for that one first",
@@ -364,7 +369,7 @@ static void l3_issue(d2d_l3_job_t *job, uint8_t *l2, uint32_t l3_addr, uint32_t 
     job->to_l3 = to_l3;
     job->state = D2D_JOB_ISSUED;
     memset(job->dst, (uint8_t)(xorshift(&poison_state) >> 24), bytes);
-    l3_outstanding[n_l3_outstanding++] = job;
+    l3_inflight.job[l3_inflight.n++] = job;
     dma_counter_total += d2d_perf_read() - t0;
 }
 
@@ -381,15 +386,13 @@ void d2d_l2_to_l3_async(d2d_l3_job_t *job, uint32_t l3_addr, const void *l2, uin
 void d2d_l3_wait(d2d_l3_job_t *job)
 {
     uint32_t t0 = d2d_perf_read();
-    uint32_t k = l3_outstanding_index(job);
-    if (k == n_l3_outstanding)
+    uint32_t k = inflight_index(&l3_inflight, job);
+    if (k == l3_inflight.n)
         d2d_fail("d2d_l3_wait: L3 job %p was not issued (or was already waited for)", (void *)job);
     l3_maybe_complete_one();
     if (job->state == D2D_JOB_ISSUED)
         l3_complete(job);
-    for (; k + 1 < n_l3_outstanding; k++)
-        l3_outstanding[k] = l3_outstanding[k + 1];
-    n_l3_outstanding--;
+    inflight_remove(&l3_inflight, k);
     job->state = D2D_JOB_WAITED;
     dma_counter_total += d2d_perf_read() - t0;
 }
