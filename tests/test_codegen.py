@@ -29,10 +29,11 @@ from d2d_deploy.planner.plan import plan_network
 from d2d_deploy.sim import simulate
 from d2d_deploy.targets import load_target
 from d2d_deploy.verify import load_frames
+from rungs import host_tools  # noqa: F401 (a fixture)
 from test_codegen_support import (assert_exact, build_shared, frames, make_project, quantized_test_network,
                                   run_and_compare, zoo_names)
 
-needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None, reason="needs gcc and make")
+needs_gcc = pytest.mark.usefixtures("host_tools")
 L1_8K = 8 * 1024
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import re
 from importlib import resources
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -26,11 +25,12 @@ from d2d_deploy.codegen.tile_table import SHAPE_BITS
 from d2d_deploy.onnx_io import write_onnx
 from d2d_deploy.planner.plan import plan_network
 from d2d_deploy.targets import load_target
+from rungs import host_tools  # noqa: F401 (a fixture)
 from test_codegen_support import assert_exact, copy_project, frames, make_project, run_and_compare, verify_host
 from test_gap_sdk import all_ops_graph
 
 L1_8K = 8 * 1024
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None, reason="needs gcc and make")
+pytestmark = pytest.mark.usefixtures("host_tools")
 
 
 @pytest.fixture(scope="module")

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 import random_graphs as testing
-from rungs import rung_unavailable
+from rungs import host_tools, rung_unavailable  # noqa: F401 (host_tools: a fixture)
 from test_codegen_support import assert_exact, copy_project, frames, make_project, run_and_compare, verify_host
 from testnets import OVER_L2_NETWORKS
 from d2d_deploy import quantize
@@ -35,7 +35,7 @@ from d2d_deploy.onnx_io import write_onnx
 from d2d_deploy.planner.plan import plan_network
 from d2d_deploy.targets import load_target
 
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None, reason="needs gcc and make")
+pytestmark = pytest.mark.usefixtures("host_tools")
 SMALL_L2 = {"frontnet": 300 * 1024, "fcnn": 150 * 1024}  # bytes: budgets that also spill activations
 
 
