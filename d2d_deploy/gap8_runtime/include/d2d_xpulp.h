@@ -495,7 +495,8 @@ typedef char d2d_conv4x4_offsets_ok[(offsetof(d2d_conv4x4_t, groups) == 20 && of
  * A window of one word per row skips the first row's loop, one of one row the outer loop.
  * p.lw rd, rs2(rs1!): 0010000 rs2 rs1 111 rd 0001011. */
 #define D2D_XPULP_CONV4X4_ASM(name, f7, dot, clamp, load_lo, reload_wback)                   \
-    __asm__(".text\n\t.balign 4\n\t.globl " name "\n\t.type " name ", @function\n"        \
+    __asm__(".pushsection .text.d2d_conv_hot, \"ax\", @progbits\n\t.balign 4\n\t"        \
+            ".globl " name "\n\t.type " name ", @function\n"                                 \
             name ":\n\t"                                                                 \
             ".option push\n\t.option norvc\n\t"                                          \
             "addi sp, sp, -64\n\t"                                                       \
@@ -546,7 +547,7 @@ typedef char d2d_conv4x4_offsets_ok[(offsetof(d2d_conv4x4_t, groups) == 20 && of
             "lw s8, 32(sp)\n\tlw s9, 36(sp)\n\tlw s10, 40(sp)\n\tlw s11, 44(sp)\n\t"      \
             "lw ra, 48(sp)\n\tlw gp, 52(sp)\n\tlw tp, 56(sp)\n\t"                        \
             "addi sp, sp, 64\n\tret\n\t"                                                 \
-            ".option pop\n\t.size " name ", .-" name "\n\t")
+            ".option pop\n\t.size " name ", .-" name "\n\t.popsection\n\t")
 /* D2D_CONV4X4_DEFINE(name, sgn, lo0): defines void name(d2d_conv4x4_t *) (file scope; sgn and
  * lo0 are the literals 0 or 1). pv.sdotusp.b funct7 0x54, pv.sdotsp.b 0x5c; pv.dotusp.b 0x44,
  * pv.dotsp.b 0x4c. */

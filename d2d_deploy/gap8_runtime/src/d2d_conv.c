@@ -11,7 +11,9 @@
  * asm block of nested hardware loops (D2D_HWLOOP_CONV4X3 in d2d_xpulp.h), and an interior
  * with in_c and out_c multiples of 4 goes in 4-pixel blocks along each output row through one
  * assembly routine per block run, requantization and stores included (conv_interior_4x4,
- * D2D_CONV4X4_DEFINE).
+ * D2D_CONV4X4_DEFINE). Core 0 starts the tile's transfers (d2d_dma_kick) after its first
+ * interior block, when the block code is in the icache; after the whole interior on the 4x4
+ * path (measured better there, conv_interior_4x4).
  */
 #include <string.h>
 
@@ -85,6 +87,8 @@ typedef struct {
     int32_t col, cols;
     int32_t x_step, o_step; /* to the next pixel of a row */
     int32_t x_row, o_row;   /* from a row's first pixel to the next row's first pixel */
+    int32_t kick;           /* 1: start the tile's transfers (d2d_dma_kick) after the first
+                               block, once the block code is in the icache (core 0) */
 } d2d_pixel_run_t;
 
 /* Next pixel of a rectangle walk into (X, O); the walk advances only while pixels remain,
@@ -167,6 +171,8 @@ D2D_INLINE void conv_blocks_xpulp(const d2d_pixel_run_t *run, const int8_t *w, c
         if (left > 1) D2D_TAKE_PIXEL(p1x, p1o); else { p1x = p0x; p1o = p0o; }
         if (left > 2) D2D_TAKE_PIXEL(p2x, p2o); else { p2x = p1x; p2o = p1o; }
         conv_groups_xpulp(p0x, p1x, p2x, p0o, p1o, p2o, w, c_begin, c_stop, bc, sgn, lo0);
+        if (run->kick && left == run->n)
+            d2d_dma_kick();
     }
 }
 
@@ -176,13 +182,21 @@ D2D_NOINLINE void blocks_u8(D2D_BLOCKS_ARGS) { conv_blocks_xpulp(run, w, bc, 0, 
 D2D_NOINLINE void blocks_s8_lo0(D2D_BLOCKS_ARGS) { conv_blocks_xpulp(run, w, bc, 1, 1); }
 D2D_NOINLINE void blocks_s8(D2D_BLOCKS_ARGS) { conv_blocks_xpulp(run, w, bc, 1, 0); }
 
+/* The interior's code in one section (D2D_CONV4X4_DEFINE's routines, groups_*, the 4x4
+ * walk): contiguous, it takes each icache set once or twice, and the other cores' code and
+ * the DMA kick's do not evict it between a tile's rows. */
+#if defined(__GNUC__) && defined(__riscv)
+#define D2D_CONV_HOT __attribute__((section(".text.d2d_conv_hot")))
+#else
+#define D2D_CONV_HOT
+#endif
 #define D2D_GROUPS_ARGS                                                                 \
     const uint8_t *x0, const uint8_t *x1, const uint8_t *x2, uint8_t *o0, uint8_t *o1, uint8_t *o2, \
         const int8_t *w, int32_t c, int32_t c_stop, const d2d_block_consts_t *bc
-D2D_NOINLINE void groups_u8_lo0(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 0, 1); }
-D2D_NOINLINE void groups_u8(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 0, 0); }
-D2D_NOINLINE void groups_s8_lo0(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 1, 1); }
-D2D_NOINLINE void groups_s8(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 1, 0); }
+D2D_CONV_HOT D2D_NOINLINE void groups_u8_lo0(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 0, 1); }
+D2D_CONV_HOT D2D_NOINLINE void groups_u8(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 0, 0); }
+D2D_CONV_HOT D2D_NOINLINE void groups_s8_lo0(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 1, 1); }
+D2D_CONV_HOT D2D_NOINLINE void groups_s8(D2D_GROUPS_ARGS) { conv_groups_xpulp(x0, x1, x2, o0, o1, o2, w, c, c_stop, bc, 1, 0); }
 
 /* 4-channel x 4-pixel blocks of the general conv (d2d_xpulp.h), one per input type and clamp. */
 D2D_CONV4X4_DEFINE(d2d_conv4x4_u8_lo0, 0, 1)
@@ -194,11 +208,14 @@ D2D_CONV4X4_DEFINE(d2d_conv4x4_s8, 1, 0)
  * pixels of one output row through the d2d_conv4x4_* functions (one call per run of blocks in
  * a row), ending in as many 3-pixel blocks of the 4x3 path (groups_*) as make the row's width
  * (cols % 4 = 3, 2, 1: 1, 2, 3 of them; a row too short for that ends in one 3-pixel block
- * with its last pixel repeated). The work items, (block, group of 4 output channels) in row-major block order, are
- * dealt out to the cores in contiguous, equal (+-1) runs, as in conv_general. Needs in_c and
- * out_c multiples of 4, word-aligned buffers and rows of at least 4 pixels; returns 0 (nothing
- * done) otherwise. */
-static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
+ * with its last pixel repeated). The work items, (block, group of 4 output channels) in
+ * row-major block order, are dealt out to the cores in contiguous, equal (+-1) runs, as in
+ * conv_general. Core 0 starts the tile's transfers only after the interior (conv_general's
+ * border part): on GVSoC gap8_revc the FCNN's conv2 took 453 k cycles so, 468 k with the kick
+ * at the interior's start, 470 k after core 0's first 3-pixel block, 487 k after its first
+ * block (bench_gvsoc.py, 2 frames). Needs in_c and out_c multiples of 4, word-aligned buffers
+ * and rows of at least 4 pixels; returns 0 (nothing done) otherwise. */
+D2D_CONV_HOT static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
                              const d2d_requant_t *rq, uint8_t *out, int core_id, int n_cores, int sgn,
                              int32_t oh_lo, int32_t oh_hi, int32_t ow_lo, int32_t ow_hi)
 {
@@ -435,6 +452,8 @@ D2D_INLINE void conv_run_4x3(const d2d_window_t *win, const d2d_pixel_run_t *run
                 }
             }
         }
+        if (run->kick && left == run->n)
+            d2d_dma_kick();
     }
 }
 
@@ -610,6 +629,7 @@ static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8
             void (*fn)(D2D_RUN_ARGS);
             d2d_pixel_run_t run;
             window_class(g, 0, kh, 0, kw, sgn, rq->lo == 0, &win, &fn);
+            run.kick = core_id == 0;
             run.n = last - first;
             run.c_lo = 0;
             run.c_hi = out_c;
@@ -641,6 +661,8 @@ static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8
             g1 = g0 < groups ? g0 + 1 : groups;
             d2d_split((n_border + 2) / 3, core_id % parts, parts, &b0, &b1);
         }
+        if (core_id == 0)
+            d2d_dma_kick(); /* the 4x4 interior's kick, or core 0 had no interior block (else a no-op) */
         if (g1 <= g0 || b1 <= b0 || n_border == 0)
             return;
         first = 3 * b0;
