@@ -153,14 +153,15 @@ def test_fcnn_plans_fit_and_tile_under_small_budgets():
 
 
 def test_tile_shapes_follow_the_kernels_work_split():
-    """conv1 (1 input channel: rows split over 8 cores) gets rows % 8 == 0; conv2 (general conv:
-    (3-pixel block, 4-channel group) items split over 8 cores) gets a multiple of 8 items."""
+    """conv1 (1 input channel: rows split over 8 cores) gets rows % 8 == 0; conv2 (general conv,
+    C_in and C_out multiples of 4: (block, 4-channel group) items split over 8 cores, a row of w
+    pixels in ceil(w / 4) blocks of 4 and 3 pixels) gets a multiple of 8 items."""
     graph = fcnn_graph()
     target = load_target("gap8", {})
     th, tw, tc = plan_layer(graph, graph.layer("conv1"), target).tile_shape
     assert th % 8 == 0 and tc % 4 == 0
     th, tw, tc = plan_layer(graph, graph.layer("conv2"), target).tile_shape
-    assert (-(-th * tw // 3) * -(-tc // 4)) % 8 == 0 and tc % 4 == 0
+    assert (th * -(-tw // 4) * -(-tc // 4)) % 8 == 0 and tc % 4 == 0
 
 
 def test_too_big_layer_names_layer_and_bytes():
