@@ -2,9 +2,10 @@
 
 `kernel_function` is the one rule mapping a layer to its C function (codegen emits that name;
 gap8_runtime/include/d2d_kernels.h documents the same rule). `scratch_bytes` is what the
-planner budgets on top of a layer's tile buffers: 0 for every kernel, because the
+planner budgets on top of a layer's tile buffers: decode's per-core sums (one
+d2d_decode_sums_t per core, which the last core adds up), 0 for every other kernel, because the
 convolutions read the input tile in place (direct convolution over the HWC window rows, no
-im2col copy) and pooling, add, linear and decode need no work memory.
+im2col copy) and pooling, add and linear need no work memory.
 How the runtime is located and built: d2d_deploy/runtime_build.py.
 """
 from __future__ import annotations
@@ -12,6 +13,10 @@ from __future__ import annotations
 from d2d_deploy.errors import UnsupportedError
 
 TYPE_SUFFIX = {"uint8": "u8", "int8": "s8"}
+DECODE_SUMS_BYTES = 56  # sizeof(d2d_decode_sums_t), d2d_kernels.h: 7 int64 (tests/test_kernels.py compiles the check)
+# + 4: the sums are int64 and an L1 buffer is only 4-byte aligned; the decode wrapper
+# (templates/c/d2d_exec.c) rounds the scratch pointer up to 8 bytes.
+DECODE_SUMS_ALIGN_SLACK = 4
 
 
 def _suffix(dtype: str, layer: str) -> str:
@@ -45,5 +50,5 @@ def kernel_function(op: str, kernel: tuple[int, int], in_c: int, in_dtypes: list
 
 
 def scratch_bytes(op: str, kernel: tuple[int, int], in_c: int, n_cores: int) -> int:
-    """Scratch bytes for one layer's kernel call: 0 for every op (see the module docstring)."""
-    return 0
+    """Scratch bytes for one layer's kernel call (see the module docstring)."""
+    return n_cores * DECODE_SUMS_BYTES + DECODE_SUMS_ALIGN_SLACK if op == "decode" else 0

@@ -261,14 +261,20 @@ def linear_cases(rng) -> list[Case]:
 
 
 def decode_cases(rng) -> list[Case]:
+    """The map split over n cores (shares crossing rows), rows longer than the kernel's int32
+    segment (2048 cells), the S == 0 fallback, and tables at 255 (the largest int32 segment sums)."""
     cases = []
-    for i, (h, w, d_max, cell) in enumerate([(20, 20, 5000, 8), (3, 7, 1234, 5), (1, 1, 9999, 1), (6, 4, 3000, 16)]):
+    for i, (h, w, d_max, cell, n) in enumerate([(20, 20, 5000, 8, 8), (3, 7, 1234, 5, 3), (1, 1, 9999, 1, 1),
+                                                (6, 4, 3000, 16, 8), (20, 20, 5000, 8, 1), (5, 3, 777, 2, 8),
+                                                (2, 2100, 5000, 1, 1), (2, 2100, 4321, 3, 3)]):
         x = rand_x(rng, (1, h, w, 3), "s8")
         lut = rng.integers(0, 256, size=(3, 256))
         if i in (1, 2):
             lut[0, :] = 0  # position map sums to 0: every cell weighs 1 (the fallback branch)
+        if i == 6:
+            lut[:] = 255
         y = sim.decode(x, lut, d_max, cell)[0]
-        cases.append(Case(f"decode_{h}x{w}_cell{cell}", "d2d_decode_s8", 1, [h, w, d_max, cell], x, y, lut=lut))
+        cases.append(Case(f"decode_{h}x{w}_cell{cell}_n{n}", "d2d_decode_s8", n, [h, w, d_max, cell], x, y, lut=lut))
     return cases
 
 
@@ -379,6 +385,25 @@ def test_kernel_function_rule():
     for name in KERNEL_IDS:
         assert f" {name}(" in header, name
     assert all(kernel_select.scratch_bytes(op, (3, 3), 8, 8) == 0 for op in ("conv", "dwconv", "linear", "maxpool"))
+
+
+def test_decode_scratch_is_the_size_of_its_sums(tmp_path):
+    """kernel_select's decode scratch (n_cores x DECODE_SUMS_BYTES + the alignment slack) holds
+    n_cores d2d_decode_sums_t: the struct's size as each compiler at hand sees it."""
+    assert kernel_select.scratch_bytes("decode", (1, 1), 3, 8) == 8 * kernel_select.DECODE_SUMS_BYTES + 4
+    src = tmp_path / "sums_size.c"
+    src.write_text('#include "d2d_kernels.h"\n'
+                   "typedef char size_check[sizeof(d2d_decode_sums_t) == SUMS_BYTES ? 1 : -1];\n")
+    compilers = [cc for cc in ("gcc", "riscv64-unknown-elf-gcc") if shutil.which(cc)]
+    if not compilers:
+        pytest.skip("no C compiler")
+    inc = [f"-I{d}" for d in runtime_build.runtime_include_dirs()]
+    for cc in compilers:
+        arch = ["-march=rv32imc", "-mabi=ilp32", "-ffreestanding"] if cc.startswith("riscv") else []
+        for size, ok in ((kernel_select.DECODE_SUMS_BYTES, True), (kernel_select.DECODE_SUMS_BYTES + 8, False)):
+            res = subprocess.run([cc, *arch, *inc, f"-DSUMS_BYTES={size}", "-c", str(src), "-o", str(tmp_path / "s.o")],
+                                 capture_output=True, text=True)
+            assert (res.returncode == 0) == ok, (cc, size, res.stderr)
 
 
 @pytest.fixture(scope="module")

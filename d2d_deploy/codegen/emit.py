@@ -153,6 +153,7 @@ def _layer_context(graph: IntGraph, src: LayerSource, consts: dict[str, ConstArr
         add = {"kappa0": c_literal(int(layer.kappa[0])), "kappa1": c_literal(int(layer.kappa2[0])),
                "lambda_": c_literal(int(layer.lambda_[0]))}
     l1 = {f: list(getattr(src.l1, f)) + [0] * (2 - len(getattr(src.l1, f))) for f in ("kl", "w", "x0", "x1", "y")}
+    l1["scratch"] = src.l1.scratch
     l1["total"] = src.l1.total
     sym = {k: (consts[k].name if k in consts else "NULL") for k in ("weight", "kappa", "lambda", "lut")}
     in_ids = [tensor_index[name] for name in layer.inputs] + [tensor_index[layer.inputs[0]]] * (2 - len(layer.inputs))
@@ -164,7 +165,7 @@ def _layer_context(graph: IntGraph, src: LayerSource, consts: dict[str, ConstArr
         "stride": layer.stride if layer.op not in ("linear", "add") else (1, 1),
         "pad": layer.pad, "macs": layer_macs(graph, layer),
         "comment": [f" * {line}" if line else " *" for line in _plan_comment(src)], "tiles": src.tiles, "shapes": shapes, "tile_entries": entries, "l1": l1, "buffers": src.plan.l1.buffers,
-        "n_cores": 1 if layer.op == "decode" else n_cores, "n_inputs": len(layer.inputs),
+        "n_cores": n_cores, "n_inputs": len(layer.inputs),
         "in_ids": in_ids, "out_id": tensor_index[layer.output],
         "weight_sym": sym["weight"], "kappa_sym": sym["kappa"], "lambda_sym": sym["lambda"], "lut_sym": sym["lut"],
         "lut_bytes": consts["lut"].nbytes if "lut" in consts else 0, "w_row": src.weight_row, "shift": layer.shift, "lo": layer.out_lo,

@@ -101,6 +101,7 @@ class L1Layout:
     x0: tuple[int, ...]  # first input
     x1: tuple[int, ...]  # second input (add), else equal to x0
     y: tuple[int, ...]
+    scratch: int  # the kernel's work memory (kernel_select.scratch_bytes; decode's per-core sums)
     total: int  # bytes of L1 this layer occupies (the plan's total + alignment padding)
 
 
@@ -248,8 +249,9 @@ def l1_layout(layer: Layer, lp: LayerPlan) -> L1Layout:
             x1.append(x0[-1])
         y.append(off)
         off += align_l1(u.out_bytes)
-    off += align_l1(u.scratch_bytes)  # the kernels' work memory (none for gap8_runtime today)
-    return L1Layout(tuple(kl), tuple(w), tuple(x0), tuple(x1), tuple(y), off)
+    scratch = off
+    off += align_l1(u.scratch_bytes)
+    return L1Layout(tuple(kl), tuple(w), tuple(x0), tuple(x1), tuple(y), scratch, off)
 
 
 def layer_sources(graph: IntGraph, plan: NetworkPlan) -> list[LayerSource]:

@@ -99,12 +99,13 @@ int main(void)
     {
         /* the head's int8 output (last layer's act_out, 20x20x3) through the sigmoid tables */
         static uint8_t lut[3 * 256];
+        d2d_decode_sums_t sums[1];
         int32_t res[4];
         for (int32_t i = 0; i < 3 * 256; i++)
             lut[i] = (uint8_t)rng();
         {
             const uint32_t t0 = d2d_perf_read();
-            d2d_decode_s8((const int8_t *)act_out, 20, 20, lut, 5000, 8, res);
+            d2d_decode_s8((const int8_t *)act_out, 20, 20, lut, 5000, 8, sums, res, 0, 1);
             const uint32_t t1 = d2d_perf_read();
             d2d_print("layer decode d2d_decode_s8 macs 0 instr %lu check %08lx\n", (unsigned long)(t1 - t0),
                       (unsigned long)((uint32_t)res[0] ^ (uint32_t)res[1] ^ (uint32_t)res[2] ^ (uint32_t)res[3]));

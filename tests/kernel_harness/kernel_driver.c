@@ -123,13 +123,20 @@ static void run_kernel(const case_t *c, int core, int n)
         break;
     }
     case 18: {
-        /* prm[0] h, prm[1] w, prm[2] d_max_mm, prm[3] cell_px; one core */
+        /* prm[0] h, prm[1] w, prm[2] d_max_mm, prm[3] cell_px; the per-core sums in a heap
+         * block of exactly n_cores entries (ASan), kept across the fork's core ids */
+        static d2d_decode_sums_t *sums;
         int32_t res[4];
         if (core == 0) {
-            d2d_decode_s8((const int8_t *)c->in0, (uint32_t)c->prm[0], (uint32_t)c->prm[1], c->lut,
-                          c->prm[2], c->prm[3], res);
-            memcpy(c->out, res, sizeof res);
+            free(sums);
+            sums = (d2d_decode_sums_t *)calloc((size_t)n, sizeof *sums);
+            if (sums == NULL)
+                die("out of memory");
         }
+        d2d_decode_s8((const int8_t *)c->in0, (uint32_t)c->prm[0], (uint32_t)c->prm[1], c->lut, c->prm[2],
+                      c->prm[3], sums, res, core, n);
+        if (core == n - 1)
+            memcpy(c->out, res, sizeof res);
         break;
     }
     default:

@@ -16,8 +16,8 @@
  *    uint8_t activations and s8 = int8_t. Weights are always s8.
  *  - Work split: each kernel takes (core_id, n_cores), 0 <= core_id < n_cores. Cores write
  *    disjoint parts of the output and share nothing writable; there is no barrier inside a
- *    kernel, so calling core ids one after the other (host backend) or
- *    concurrently (GAP8) gives the same bytes. Every core must be called with the same
+ *    kernel (except decode, see there), so calling core ids one after the other (host
+ *    backend) or concurrently (GAP8) gives the same bytes. Every core must be called with the same
  *    arguments except core_id.
  *  - Alignment: kappa and lambda must be 4-byte aligned; activations and weights
  *    may have any alignment (word-wide paths check alignment at run time).
@@ -32,10 +32,10 @@
  *   conv, otherwise                -> d2d_conv2d_*
  *   dwconv -> d2d_dwconv2d_*; maxpool -> d2d_maxpool_*; avgpool -> d2d_avgpool_*;
  *   add -> d2d_add_<x0>_<x1>; linear -> d2d_linear_*; decode -> d2d_decode_s8.
- * No kernel needs scratch memory: the convolutions read the input tile in place (direct
- * convolution over the window rows, which are contiguous in HWC) instead of copying im2col
- * columns, and border pixels whose window touches the padding take a bounds-checked path.
- * d2d_deploy/kernel_select.py scratch_bytes() is therefore 0 for every op.
+ * Only decode needs scratch memory (its per-core sums): the convolutions read the input tile in
+ * place (direct convolution over the window rows, which are contiguous in HWC) instead of
+ * copying im2col columns, and border pixels whose window touches the padding take a
+ * bounds-checked path. d2d_deploy/kernel_select.py scratch_bytes() is the one formula.
  */
 #ifndef D2D_KERNELS_H
 #define D2D_KERNELS_H
@@ -169,9 +169,22 @@ void d2d_linear_s8_s8(const int8_t *in, uint32_t in_n, const int8_t *w, const d2
  * lut uint8 [3][256], lut[k*256 + q + 128] = 255*sigmoid; d_max_mm > 0, cell_px >= 1.
  * out[0] = u (pixels * 256), out[1] = v (pixels * 256), out[2] = depth (mm),
  * out[3] = LED (probability * 255). When the position map sums to 0, every cell weighs 1
- * (map centre, mean depth, mean LED). int64 sums; runs once per frame on one core (not split). */
-void d2d_decode_s8(const int8_t *maps, uint32_t h, uint32_t w, const uint8_t *lut,
-                   int32_t d_max_mm, int32_t cell_px, int32_t out[4]);
+ * (map centre, mean depth, mean LED).
+ * Work split: each core sums a contiguous range of cells (int32 within segments of a row,
+ * int64 per core) into sums[core_id]; then d2d_barrier(); then core n_cores - 1 adds the
+ * n_cores shares and writes out[4]. The one kernel with a barrier inside: called with the core
+ * ids one after the other in increasing order (host/rv32, where the barrier is a no-op) or
+ * concurrently (GAP8), it gives the same result. sums: n_cores entries of work memory (the
+ * layer's L1 scratch, kernel_select.scratch_bytes = n_cores * sizeof(d2d_decode_sums_t)). */
+typedef struct d2d_decode_sums {
+    int64_t s;      /* sum P (position weights) */
+    int64_t pj, pi; /* sum P * column index, sum P * row index */
+    int64_t pd, pl; /* sum P * D (depth), sum P * L (LED) */
+    int64_t d, l;   /* sum D, sum L (the S == 0 fallback) */
+} d2d_decode_sums_t;
+
+void d2d_decode_s8(const int8_t *maps, uint32_t h, uint32_t w, const uint8_t *lut, int32_t d_max_mm,
+                   int32_t cell_px, d2d_decode_sums_t *sums, int32_t out[4], int core_id, int n_cores);
 
 #ifdef __cplusplus
 }

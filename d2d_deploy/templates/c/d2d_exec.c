@@ -135,6 +135,7 @@ static void call_setup(d2d_call_t *call, const d2d_layer_t *L, const d2d_tile_t 
     call->w = (const int8_t *)(const void *)(l1 + L->l1.w[w_slot]);
     call->lut = l1 + L->l1.w[w_slot];
     call->y = l1 + L->l1.y[out_slot];
+    call->scratch = l1 + L->l1.scratch;
 }
 
 /* A tile as the loop uses it: its entry and its shape copied out of the layer's tables. */
@@ -303,11 +304,14 @@ void d2d_call_linear_s8_s8(void *arg)
                      d2d_core_id(), d2d_n_cores());
 }
 
-/* decode runs on one core (the layer is forked with n_cores = 1). */
+/* decode: every core sums its share of the cells into the L1 scratch, the last one combines
+ * (d2d_kernels.h); the sums are int64, the scratch 4-byte aligned: rounded up to 8 bytes here
+ * (kernel_select.py budgets the 4 bytes this may take). */
 void d2d_call_decode_s8(void *arg)
 {
     const d2d_call_t *c = (const d2d_call_t *)arg;
     const d2d_tile_geom_t *g = c->g;
-    d2d_decode_s8((const int8_t *)c->x0, g->in_h, g->in_w, c->lut, c->layer->d_max_mm, c->layer->cell_px,
-                  (int32_t *)c->y);
+    d2d_decode_sums_t *sums = (d2d_decode_sums_t *)(void *)(((uintptr_t)c->scratch + 7u) & ~(uintptr_t)7u);
+    d2d_decode_s8((const int8_t *)c->x0, g->in_h, g->in_w, c->lut, c->layer->d_max_mm, c->layer->cell_px, sums,
+                  (int32_t *)c->y, d2d_core_id(), d2d_n_cores());
 }

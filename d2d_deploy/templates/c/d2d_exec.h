@@ -50,10 +50,11 @@ typedef struct d2d_tile {
 #define D2D_TILE_W_SLOT(t) (((t)->shape_flags >> 14) & 1u)
 #define D2D_TILE_LOAD_PARAMS(t) (((t)->shape_flags >> 15) & 1u)
 
-/* L1 byte offsets from the layer's L1 block, per slot; total = the block's bytes (the plan's
- * L1Usage incl. any kernel scratch, each buffer rounded up to 4 bytes). */
+/* L1 byte offsets from the layer's L1 block, per slot; scratch = the kernel's work memory (one,
+ * not per slot); total = the block's bytes (the plan's L1Usage incl. any kernel scratch, each
+ * buffer rounded up to 4 bytes). */
 typedef struct d2d_l1_layout {
-    uint32_t kl[2], w[2], x0[2], x1[2], y[2], total;
+    uint32_t kl[2], w[2], x0[2], x1[2], y[2], scratch, total;
 } d2d_l1_layout_t;
 
 typedef struct d2d_layer {
@@ -86,6 +87,7 @@ typedef struct d2d_call {
     const int8_t *w;
     const uint8_t *lut;
     void *y;
+    void *scratch; /* the kernel's L1 work memory (decode: the per-core sums), 4-byte aligned */
 } d2d_call_t;
 
 /* Retired instructions (rv32) / cycles (GAP8) of one layer in the last run. */
