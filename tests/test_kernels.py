@@ -155,6 +155,17 @@ def conv_cases(rng) -> list[Case]:
             cases.append(conv_case(rng, f"pw_{t}_c{in_c}to{out_c}_s{s}_p{pad}", f"d2d_conv1x1_{t}_s8", t, [1, 2, 8][i % 3],
                                    (int(rng.integers(1, 9)), int(rng.integers(1, 12))), in_c, out_c, (1, 1), (s, s), pad,
                                    clamp=CLAMPS[(i + 1) % 4], extra_rows=3))
+    # out_c % 4 == 3: the last 3 channels in 3-channel x 4-pixel blocks (Xpulp), alone (the FCNN
+    # head's 20x20 32 -> 3 tile on 8 cores) and after full groups, the cores' runs split inside blocks
+    for i, (in_c, out_c, k, pad, hw, n) in enumerate([(32, 3, (1, 1), (0, 0, 0, 0), (20, 20), 8),
+                                                      (16, 7, (1, 1), (0, 0, 0, 0), (5, 7), 3),
+                                                      (8, 11, (1, 1), (0, 0, 0, 0), (4, 9), 8),
+                                                      (16, 3, (3, 3), (1, 1, 1, 1), (7, 9), 8),
+                                                      (8, 7, (3, 3), (0, 1, 1, 0), (6, 8), 3)]):
+        t = ("u8", "s8")[i % 2]
+        kind = "conv1x1" if k == (1, 1) else "conv2d"
+        cases.append(conv_case(rng, f"tail3_{kind}_{t}_c{in_c}to{out_c}_n{n}", f"d2d_{kind}_{t}_s8", t, n, hw, in_c,
+                               out_c, k, (1, 1), pad, clamp=CLAMPS[i % 4], extra_rows=2))
     # single input channel: the 3x3 stride-1 sliding path on every padding pattern and tiny
     # widths (no interior column); other shapes fall back to the general conv
     c1 = [((3, 3), (1, 1), (1, 1, 1, 1), (16, 21)), ((3, 3), (1, 1), (0, 0, 0, 0), (9, 7)),

@@ -28,8 +28,10 @@ that instruction counts miss. The kernel model:
   cycles per MAC + REQUANT.
 - Max/average pool (split over output pixels): 2 cycles per window element (scalar) + REQUANT
   for average. Add (split over elements): ADD_ELEM cycles per element. Linear (split over
-  output channels): 3 cycles per 4 MAC (sdotp + 2 loads). Decode: one core, DECODE_CELL cycles
-  per map cell + DECODE_FIXED (four 64-bit divisions).
+  output channels): 3 cycles per 4 MAC (sdotp + 2 loads). Decode (split over cells): the
+  slowest core's share at DECODE_CELL cycles per cell, then the last core adds every core's sums
+  (DECODE_SUMS_CORE per core) and divides; DECODE_FIXED for the split, the barrier and the four
+  64-bit divisions (GVSoC gap8_revc trace of the FCNN's 20x20 decode on 8 cores).
 - A tile costs its slowest core: H_out x W_out tiles whose pixel count is a multiple of
   cores x 3, C_out % 4 == 0 and Cin % 4 == 0 come out cheapest. TCDM bank conflicts slow
   multi-core compute by TCDM_CONTENTION; each tile pays TILE_OVH (team fork, barrier, kernel
@@ -76,8 +78,9 @@ LINEAR_STEP = 3  # per 4 input bytes: sdotp + 2 loads
 TILE_OVH = 300
 LAYER_OVH = 1000
 TCDM_CONTENTION = 1.10
-DECODE_CELL = 30
-DECODE_FIXED = 400
+DECODE_CELL = 30  # 3 map bytes, 3 table bytes, 6 sums (3 mul): 22 instructions + the loop's taken branch
+DECODE_SUMS_CORE = 90  # one core's 7 int64 sums added by the last core (cold code: each line an icache miss)
+DECODE_FIXED = 1900  # the split's divisions, the row segments, the barrier, 4 x __divdi3 (~150 each, cold)
 # The paper's measurement of its FCNN with DORY on GAP8 (Crupi et al., ICRA 2024).
 PAPER_REFERENCE = {"cycles_per_frame": 4_400_000, "fps": 39.0, "cluster_mhz": 175,
                    "source": "Crupi et al., ICRA 2024: FCNN deployed with DORY on GAP8, measured"}
@@ -132,7 +135,8 @@ def tile_compute_cycles(geom: LayerGeometry, th, tw, tc, cores: int):
         k = geom.macs_per_output
         work = _ceil_div(tc, cores) * ((k // 4) * LINEAR_STEP + (k % 4) * 3 + REQUANT + ROW_OVH)
     elif geom.op == "decode":
-        return geom.in_shape[0] * geom.in_shape[1] * DECODE_CELL + DECODE_FIXED + TILE_OVH
+        return (_ceil_div(geom.in_shape[0] * geom.in_shape[1], cores) * DECODE_CELL + cores * DECODE_SUMS_CORE
+                + DECODE_FIXED + TILE_OVH)
     else:
         raise ValueError(f"no cost model for op '{geom.op}'")
     return (TCDM_CONTENTION if cores > 1 else 1.0) * work + TILE_OVH

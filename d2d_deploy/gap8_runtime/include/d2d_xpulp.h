@@ -29,6 +29,7 @@
  *                           3 muls first, so no p.addN waits on the mul just before it)
  *  D2D_HWLOOP_CONV4X3(...)  two nested lp.setup loops: a 4-channel x 3-pixel block of the
  *                           general conv over all window rows (see below)
+ *  D2D_HWLOOP_CONV3X4(...)  the same for 3 channels x 4 pixels (a last group of 3 channels)
  *  D2D_HWLOOP_C1X2(...)     lp.setup loop over output channels, each 2 outputs of a 3x3
  *                           single-input-channel window, requantized and stored (conv1's loop)
  *  D2D_HWLOOP_C1X4(...)     the same for 4 pixels (conv1's interior)
@@ -380,6 +381,100 @@ D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
                 a32 = D2D_XPULP_SDOT_(sgn, a32, xc_, wv_);                               \
             }                                                                            \
             p0_ += (xj); p1_ += (xj); p2_ += (xj);                                       \
+        }                                                                                \
+    } while (0)
+#endif
+
+/* D2D_HWLOOP_CONV3X4(rows, words, xj, sgn, x0, x1, x2, x3, w0, w1, w2, a00, a01, a02, a03, a10, ..., a23):
+ * D2D_HWLOOP_CONV4X3 for 3 output channels x 4 pixels (the last channel group of a conv whose
+ * out_c % 4 == 3, e.g. the FCNN's 3-channel head): a<c><p> = the sum over `rows` segments of
+ * `words` words of sdot(word of x<p>, word of w<c>), with the same pointer rules (x1..x3 and
+ * w1, w2 read at their fixed distance from x0 and w0; all 4-byte aligned; accumulators start
+ * from 0). The same 7 loads and 12 pv.sdot* a word as CONV4X3 (4 activation words, 3 weight
+ * words: no wasted 4th weight row), every word loaded 4 or more instructions before its first
+ * use; the rows register is reused for the 4th activation word once the outer lp.setup has
+ * read it. */
+#if defined(D2D_XPULP_IMPL_INSN)
+#define D2D_XPULP_CONV3X4_ASM(f7, ROWS_, WORDS_, XJ_, X0_, X1_, X2_, X3_, W0_, W1_, W2_, A00_, A01_, A02_, \
+                              A03_, A10_, A11_, A12_, A13_, A20_, A21_, A22_, A23_)       \
+    do {                                                                                 \
+        const uint8_t *xp_ = (const uint8_t *)(X0_);                                     \
+        const int8_t *wp_ = (const int8_t *)(W0_);                                       \
+        const int32_t dx1_ = (int32_t)((const uint8_t *)(X1_) - xp_) - 4;                 \
+        const int32_t dx2_ = (int32_t)((const uint8_t *)(X2_) - xp_) - 4;                 \
+        const int32_t dx3_ = (int32_t)((const uint8_t *)(X3_) - xp_) - 4;                 \
+        const int32_t dw1_ = (int32_t)((const int8_t *)(W1_) - wp_) - 4;                  \
+        const int32_t dw2_ = (int32_t)((const int8_t *)(W2_) - wp_) - 4;                  \
+        int32_t rows_ = (ROWS_);                                                         \
+        uint32_t xa_, xb_, xc_, wa_, wb_;                                                \
+        __asm__ volatile(".option push\n\t.option norvc\n\t"                             \
+                         "li %[a00], 0\n\tli %[a01], 0\n\tli %[a02], 0\n\tli %[a03], 0\n\t" \
+                         "li %[a10], 0\n\tli %[a11], 0\n\tli %[a12], 0\n\tli %[a13], 0\n\t" \
+                         "li %[a20], 0\n\tli %[a21], 0\n\tli %[a22], 0\n\tli %[a23], 0\n\t" \
+                         ".insn i 0x7b, 4, x1, %[rows], 42\n\t"                          \
+                         ".insn i 0x7b, 4, x0, %[words], 38\n\t"                         \
+                         ".insn i 0x0b, 2, %[wa], %[w0], 4\n\t"                          \
+                         ".insn i 0x0b, 2, %[xa], %[x0], 4\n\t"                          \
+                         ".insn r 0x03, 7, 0x10, %[xb], %[x0], %[dx1]\n\t"               \
+                         ".insn r 0x03, 7, 0x10, %[xc], %[x0], %[dx2]\n\t"               \
+                         ".insn r 0x03, 7, 0x10, %[rows], %[x0], %[dx3]\n\t"             \
+                         ".insn r 0x03, 7, 0x10, %[wb], %[w0], %[dw1]\n\t"               \
+                         ".insn r 0x57, 1, " f7 ", %[a00], %[xa], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a01], %[xb], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a02], %[xc], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a03], %[rows], %[wa]\n\t"           \
+                         ".insn r 0x03, 7, 0x10, %[wa], %[w0], %[dw2]\n\t"               \
+                         ".insn r 0x57, 1, " f7 ", %[a10], %[xa], %[wb]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a11], %[xb], %[wb]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a12], %[xc], %[wb]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a13], %[rows], %[wb]\n\t"           \
+                         ".insn r 0x57, 1, " f7 ", %[a20], %[xa], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a21], %[xb], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a22], %[xc], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " f7 ", %[a23], %[rows], %[wa]\n\t"           \
+                         "add %[x0], %[x0], %[xj]\n\t"                                   \
+                         ".option pop"                                                   \
+                         : [a00] "=&r"(A00_), [a01] "=&r"(A01_), [a02] "=&r"(A02_), [a03] "=&r"(A03_), \
+                           [a10] "=&r"(A10_), [a11] "=&r"(A11_), [a12] "=&r"(A12_), [a13] "=&r"(A13_), \
+                           [a20] "=&r"(A20_), [a21] "=&r"(A21_), [a22] "=&r"(A22_), [a23] "=&r"(A23_), \
+                           [x0] "+r"(xp_), [w0] "+r"(wp_), [rows] "+r"(rows_), [xa] "=&r"(xa_), \
+                           [xb] "=&r"(xb_), [xc] "=&r"(xc_), [wa] "=&r"(wa_), [wb] "=&r"(wb_) \
+                         : [words] "r"(WORDS_), [xj] "r"(XJ_), [dx1] "r"(dx1_), [dx2] "r"(dx2_), \
+                           [dx3] "r"(dx3_), [dw1] "r"(dw1_), [dw2] "r"(dw2_)              \
+                         : "memory");                                                    \
+    } while (0)
+#define D2D_HWLOOP_CONV3X4(rows, words, xj, sgn, ...)                                    \
+    do {                                                                                 \
+        if (sgn)                                                                         \
+            D2D_XPULP_CONV3X4_ASM("0x5c", rows, words, xj, __VA_ARGS__);                 \
+        else                                                                             \
+            D2D_XPULP_CONV3X4_ASM("0x54", rows, words, xj, __VA_ARGS__);                 \
+    } while (0)
+#else
+#define D2D_HWLOOP_CONV3X4(rows, words, xj, sgn, x0, x1, x2, x3, w0, w1, w2, a00, a01, a02, a03, a10, a11, \
+                           a12, a13, a20, a21, a22, a23)                                 \
+    do {                                                                                 \
+        const uint8_t *p0_ = (const uint8_t *)(x0), *p1_ = (const uint8_t *)(x1);        \
+        const uint8_t *p2_ = (const uint8_t *)(x2), *p3_ = (const uint8_t *)(x3);        \
+        const int8_t *v0_ = (const int8_t *)(w0), *v1_ = (const int8_t *)(w1);           \
+        const int8_t *v2_ = (const int8_t *)(w2);                                        \
+        a00 = a01 = a02 = a03 = a10 = a11 = a12 = a13 = a20 = a21 = a22 = a23 = 0;        \
+        for (int32_t r_ = 0; r_ < (int32_t)(rows); r_++) {                               \
+            for (int32_t it_ = 0; it_ < (int32_t)(words); it_++) {                       \
+                uint32_t xa_, xb_, xc_, xd_, wv_;                                        \
+                D2D_LW_POSTINC(xa_, p0_); D2D_LW_POSTINC(xb_, p1_); D2D_LW_POSTINC(xc_, p2_); \
+                D2D_LW_POSTINC(xd_, p3_);                                                \
+                D2D_LW_POSTINC(wv_, v0_);                                                \
+                a00 = D2D_XPULP_SDOT_(sgn, a00, xa_, wv_); a01 = D2D_XPULP_SDOT_(sgn, a01, xb_, wv_); \
+                a02 = D2D_XPULP_SDOT_(sgn, a02, xc_, wv_); a03 = D2D_XPULP_SDOT_(sgn, a03, xd_, wv_); \
+                D2D_LW_POSTINC(wv_, v1_);                                                \
+                a10 = D2D_XPULP_SDOT_(sgn, a10, xa_, wv_); a11 = D2D_XPULP_SDOT_(sgn, a11, xb_, wv_); \
+                a12 = D2D_XPULP_SDOT_(sgn, a12, xc_, wv_); a13 = D2D_XPULP_SDOT_(sgn, a13, xd_, wv_); \
+                D2D_LW_POSTINC(wv_, v2_);                                                \
+                a20 = D2D_XPULP_SDOT_(sgn, a20, xa_, wv_); a21 = D2D_XPULP_SDOT_(sgn, a21, xb_, wv_); \
+                a22 = D2D_XPULP_SDOT_(sgn, a22, xc_, wv_); a23 = D2D_XPULP_SDOT_(sgn, a23, xd_, wv_); \
+            }                                                                            \
+            p0_ += (xj); p1_ += (xj); p2_ += (xj); p3_ += (xj);                          \
         }                                                                                \
     } while (0)
 #endif

@@ -173,6 +173,56 @@ D2D_NOINLINE void blocks_u8(D2D_BLOCKS_ARGS) { conv_blocks_xpulp(run, w, bc, 0, 
 D2D_NOINLINE void blocks_s8_lo0(D2D_BLOCKS_ARGS) { conv_blocks_xpulp(run, w, bc, 1, 1); }
 D2D_NOINLINE void blocks_s8(D2D_BLOCKS_ARGS) { conv_blocks_xpulp(run, w, bc, 1, 0); }
 
+/* The last channel group, c .. c + 2, of a conv whose out_c % 4 == 3 (the FCNN's 3-channel head),
+ * for the first n pixels of a rectangle-walk run (pixels and jumps 4-byte aligned, windows
+ * unclipped): 4 pixels at a time through D2D_HWLOOP_CONV3X4, so no weight row is computed twice
+ * and the outputs are stored directly (no part[] buffer); a partial last block repeats its last
+ * pixel (same result to the same bytes). */
+D2D_INLINE void conv_tail3_xpulp(const d2d_pixel_run_t *run, int32_t n, int32_t c, const int8_t *w,
+                                 const d2d_block_consts_t *bc, int sgn, int lo0)
+{
+    const int32_t cols = run->cols, x_step = run->x_step, o_step = run->o_step;
+    const int32_t x_row = run->x_row, o_row = run->o_row;
+    const int32_t K = bc->K, rows = bc->rows, words = bc->words, xj = bc->xj;
+    const int32_t shift = bc->shift, lo = lo0 ? 0 : bc->lo, hi = bc->hi;
+    const int32_t *const kp = bc->kappa + c, *const lp = bc->lambda + c;
+    const int8_t *const w0 = w + c * K;
+    const uint8_t *x = run->x, *xr = run->x - run->col * x_step;
+    uint8_t *o = run->o + c, *or_ = run->o + c - run->col * o_step;
+    int32_t col = run->col, untaken = n;
+    for (int32_t left = n; left > 0; left -= 4) {
+        const uint8_t *p0x, *p1x, *p2x, *p3x;
+        uint8_t *p0o, *p1o, *p2o, *p3o;
+        int32_t a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23;
+        D2D_TAKE_PIXEL(p0x, p0o);
+        if (left > 1) D2D_TAKE_PIXEL(p1x, p1o); else { p1x = p0x; p1o = p0o; }
+        if (left > 2) D2D_TAKE_PIXEL(p2x, p2o); else { p2x = p1x; p2o = p1o; }
+        if (left > 3) D2D_TAKE_PIXEL(p3x, p3o); else { p3x = p2x; p3o = p2o; }
+        D2D_HWLOOP_CONV3X4(rows, words, xj, sgn, p0x, p1x, p2x, p3x, w0, w0 + K, w0 + 2 * K,
+                           a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23);
+#define D2D_RQ4(j, A, B, C, D)                                                          \
+        do {                                                                            \
+            const int32_t k_ = kp[j], l_ = lp[j];                                       \
+            int32_t t0_ = A, t1_ = B, t2_ = C, t3_ = d2d_add_sra(k_ * (D), l_, shift);  \
+            D2D_MUL_ADD_SRA3(t0_, t1_, t2_, k_, l_, shift);                             \
+            p0o[j] = (uint8_t)(lo0 ? d2d_clipu_r(t0_, hi) : d2d_clip(t0_, lo, hi));     \
+            p1o[j] = (uint8_t)(lo0 ? d2d_clipu_r(t1_, hi) : d2d_clip(t1_, lo, hi));     \
+            p2o[j] = (uint8_t)(lo0 ? d2d_clipu_r(t2_, hi) : d2d_clip(t2_, lo, hi));     \
+            p3o[j] = (uint8_t)(lo0 ? d2d_clipu_r(t3_, hi) : d2d_clip(t3_, lo, hi));     \
+        } while (0)
+        D2D_RQ4(0, a00, a01, a02, a03);
+        D2D_RQ4(1, a10, a11, a12, a13);
+        D2D_RQ4(2, a20, a21, a22, a23);
+#undef D2D_RQ4
+    }
+}
+
+#define D2D_TAIL3_ARGS const d2d_pixel_run_t *run, int32_t n, int32_t c, const int8_t *w, const d2d_block_consts_t *bc
+D2D_NOINLINE void tail3_u8_lo0(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 0, 1); }
+D2D_NOINLINE void tail3_u8(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 0, 0); }
+D2D_NOINLINE void tail3_s8_lo0(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 1, 1); }
+D2D_NOINLINE void tail3_s8(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 1, 0); }
+
 #define D2D_GROUPS_ARGS                                                                 \
     const uint8_t *x0, const uint8_t *x1, const uint8_t *x2, uint8_t *o0, uint8_t *o1, uint8_t *o2, \
         const int8_t *w, int32_t c, int32_t c_stop, const d2d_block_consts_t *bc
@@ -216,6 +266,21 @@ D2D_INLINE void conv_run_4x3(const d2d_window_t *win, const d2d_pixel_run_t *run
     bc.kappa = rq->kappa; bc.lambda = rq->lambda; bc.shift = rq->shift; bc.lo = rq->lo; bc.hi = rq->hi;
     if (fast && run->x_list == 0 && out_c % 4 == 0 && (((uintptr_t)run->x | (uintptr_t)x_step | (uintptr_t)x_row) & 3u) == 0) {
         (sgn ? (lo0 ? blocks_s8_lo0 : blocks_s8) : (lo0 ? blocks_u8_lo0 : blocks_u8))(run, w, &bc);
+        return;
+    }
+    /* out_c % 4 == 3: the full groups as above, the last 3 channels through tail3_* for the
+     * pixels whose last item is this core's: every block's but the run's last block's unless
+     * the run ends with it (c_last == out_c) */
+    if (fast && run->x_list == 0 && out_c % 4 == 3 && (((uintptr_t)run->x | (uintptr_t)x_step | (uintptr_t)x_row) & 3u) == 0) {
+        const int32_t full = out_c - 3, n = run->n;
+        if (full > 0) {
+            d2d_pixel_run_t groups_run = *run;
+            groups_run.c_hi = full;
+            groups_run.c_last = run->c_last < full ? run->c_last : full;
+            (sgn ? (lo0 ? blocks_s8_lo0 : blocks_s8) : (lo0 ? blocks_u8_lo0 : blocks_u8))(&groups_run, w, &bc);
+        }
+        (sgn ? (lo0 ? tail3_s8_lo0 : tail3_s8) : (lo0 ? tail3_u8_lo0 : tail3_u8))(
+            run, run->c_last == out_c ? n : 3 * ((n + 2) / 3 - 1), full, w, &bc);
         return;
     }
 #endif
