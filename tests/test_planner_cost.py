@@ -108,7 +108,8 @@ def test_conv_path_names_the_kernel_loop():
 
     assert path((16, 16, 1), 8) == "plane"
     assert path((16, 16, 8), 8) == "simd"
-    assert path((16, 16, 3), 8) == "scalar" and path((16, 16, 8), 3) == "scalar"
+    assert path((16, 16, 8), 3) == "simd" and path((16, 16, 8), 7) == "simd"  # a last group of 3: CONV3X4
+    assert path((16, 16, 3), 8) == "scalar" and path((16, 16, 8), 5) == "scalar" and path((16, 16, 8), 2) == "scalar"
     assert set(load_target("gap8", {})["cost_fit"]["conv_scale"]) == {"plane", "simd", "scalar"}
 
 

@@ -16,7 +16,8 @@ that instruction counts miss. The kernel model:
   MAC. SEGMENT_OVH per window row (inner loop setup, the jump to the next row), GROUP_OVH per
   block and group (accumulator zeroing, kappa/lambda loads, pointers), CONV_REQUANT per output
   (mul, p.addN, clip, store), PIXEL_OVH per pixel (the block's pixel walk, the call of the
-  channel-group loop and its register saves). C_out % 4 leftovers cost a full 4-channel group.
+  channel-group loop and its register saves). C_out % 4 leftovers cost a full 4-channel group,
+  except a last group of 3 channels with Cin % 4 == 0, which runs 3 channels x 4 pixels a block.
   Pixels whose window the padding clips run through the same blocked loop on shorter row
   segments and are costed as interior pixels.
 - Single-input-channel 3x3 stride-1 conv (FCNN layer 1): output rows split over cores; every
@@ -107,9 +108,15 @@ def _conv_block_group(geom: LayerGeometry) -> int:
 
 
 def _conv_tile(geom: LayerGeometry, th, tw, tc, cores):
-    """The slowest core's share: equal runs of (3-pixel block, 4-channel group) items."""
-    items = _ceil_div(th * tw, CONV_BLOCK_PIXELS) * _ceil_div(tc, 4)
-    return _ceil_div(items, cores) * _conv_block_group(geom) + _ceil_div(th * tw, cores) * PIXEL_OVH
+    """The slowest core's share: equal runs of (3-pixel block, 4-channel group) items. With
+    C_in % 4 == 0 a last group of 3 channels runs 4 pixels a block (3 channels x 4 pixels: the same
+    loads and dot products as a 4 x 3 block), so its items cost 3/4 of a block."""
+    blocks = _ceil_div(th * tw, CONV_BLOCK_PIXELS)
+    block = _conv_block_group(geom)
+    work = _ceil_div(blocks * _ceil_div(tc, 4), cores) * block
+    if geom.in_shape[2] % 4 == 0:
+        work = work - (tc % 4 == 3) * (_ceil_div(blocks, cores) * block // 4)
+    return work + _ceil_div(th * tw, cores) * PIXEL_OVH
 
 
 def tile_compute_cycles(geom: LayerGeometry, th, tw, tc, cores: int):
@@ -163,11 +170,12 @@ CONV_PATHS = ("plane", "simd", "scalar")  # conv_path's values: one calibration 
 
 def conv_path(geom: LayerGeometry) -> str:
     """Which kernel path a conv layer's interior takes: "plane" (single input channel, 3x3 s1),
-    "simd" (window rows and output channels in whole words: the Xpulp block loop) or "scalar"
-    (the byte loop: C_in or C_out not a multiple of 4)."""
+    "simd" (window rows in whole words and output channels in groups of 4, or a last group of 3:
+    the Xpulp block loops) or "scalar" (the byte loop: C_in not a multiple of 4, or C_out % 4 is 1
+    or 2)."""
     if uses_plane(geom):
         return "plane"
-    return "simd" if geom.in_shape[2] % 4 == 0 and geom.out_shape[2] % 4 == 0 else "scalar"
+    return "simd" if geom.in_shape[2] % 4 == 0 and geom.out_shape[2] % 4 in (0, 3) else "scalar"
 
 
 def calibration(geom: LayerGeometry, target: dict) -> dict:

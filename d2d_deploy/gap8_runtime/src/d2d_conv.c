@@ -194,10 +194,16 @@ D2D_INLINE void conv_tail3_xpulp(const d2d_pixel_run_t *run, int32_t n, int32_t 
         const uint8_t *p0x, *p1x, *p2x, *p3x;
         uint8_t *p0o, *p1o, *p2o, *p3o;
         int32_t a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23;
-        D2D_TAKE_PIXEL(p0x, p0o);
-        if (left > 1) D2D_TAKE_PIXEL(p1x, p1o); else { p1x = p0x; p1o = p0o; }
-        if (left > 2) D2D_TAKE_PIXEL(p2x, p2o); else { p2x = p1x; p2o = p1o; }
-        if (left > 3) D2D_TAKE_PIXEL(p3x, p3o); else { p3x = p2x; p3o = p2o; }
+        if (left > 4 && col + 4 < cols) { /* the block and the next pixel in this row: no row end */
+            p0x = x; p1x = x + x_step; p2x = p1x + x_step; p3x = p2x + x_step;
+            p0o = o; p1o = o + o_step; p2o = p1o + o_step; p3o = p2o + o_step;
+            x = p3x + x_step; o = p3o + o_step; col += 4; untaken -= 4;
+        } else {
+            D2D_TAKE_PIXEL(p0x, p0o);
+            if (left > 1) D2D_TAKE_PIXEL(p1x, p1o); else { p1x = p0x; p1o = p0o; }
+            if (left > 2) D2D_TAKE_PIXEL(p2x, p2o); else { p2x = p1x; p2o = p1o; }
+            if (left > 3) D2D_TAKE_PIXEL(p3x, p3o); else { p3x = p2x; p3o = p2o; }
+        }
         D2D_HWLOOP_CONV3X4(rows, words, xj, sgn, p0x, p1x, p2x, p3x, w0, w0 + K, w0 + 2 * K,
                            a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23);
 #define D2D_RQ4(j, A, B, C, D)                                                          \
