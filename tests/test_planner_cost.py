@@ -69,15 +69,17 @@ def test_shape_sensitivity():
     favourable = rate((34, 34, 32), 64, valid)  # 3x3, 32 -> 64
     assert 13 < favourable < 20
     assert rate((34, 34, 1), 8, valid) < 5  # one input channel
-    assert rate((34, 34, 32), 3, valid) < favourable / 1.2  # few output channels
+    assert rate((34, 34, 32), 2, valid) < favourable / 1.2  # few output channels
+    assert rate((34, 34, 32), 3, valid) > rate((34, 34, 32), 2, valid)  # a last group of 3: 3 x 4 blocks
     assert rate((34, 34, 30), 64, valid) < favourable / 2  # Cin % 4 != 0: no SIMD
     g = GraphBuilder("shape", (34, 34, 32))
     g.conv("c", "input", 64, p=valid)
     geom = layer_geometry(g.build(), g.layers[0])
     # 24 pixels per tile split evenly over 8 cores x 3-pixel blocks; 25 pixels leave a tail
     assert cost.tile_compute_cycles(geom, 8, 3, 64, 8) / 24 < cost.tile_compute_cycles(geom, 5, 5, 64, 8) / 25
-    # C_out % 4 leftovers cost a whole 4-channel group
-    assert cost.tile_compute_cycles(geom, 8, 3, 3, 8) == cost.tile_compute_cycles(geom, 8, 3, 4, 8)
+    # C_out % 4 leftovers of 1 or 2 cost a whole 4-channel group, a last group of 3 less
+    assert cost.tile_compute_cycles(geom, 8, 3, 2, 8) == cost.tile_compute_cycles(geom, 8, 3, 4, 8)
+    assert cost.tile_compute_cycles(geom, 8, 3, 3, 8) < cost.tile_compute_cycles(geom, 8, 3, 4, 8)
 
 
 def test_conv_calibration_scales_the_kernel_model_per_path():

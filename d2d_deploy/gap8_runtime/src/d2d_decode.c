@@ -24,6 +24,16 @@
 
 #define D2D_DECODE_SEGMENT 2048
 
+/* num / den for num >= 0, den > 0 (C's truncation is then the floor) whose quotient fits int32:
+ * one 32-bit divu when both operands fit in 32 bits (GVSoC gap8_revc: ~30 cycles instead of
+ * ~150 for libgcc's __divdi3), else the 64-bit division. */
+static int32_t div_nonneg(int64_t num, int64_t den)
+{
+    if ((((uint64_t)num | (uint64_t)den) >> 32) == 0)
+        return (int32_t)((uint32_t)num / (uint32_t)den);
+    return (int32_t)(num / den);
+}
+
 void d2d_decode_s8(const int8_t *maps, uint32_t h, uint32_t w, const uint8_t *lut, int32_t d_max_mm,
                    int32_t cell_px, d2d_decode_sums_t *sums, int32_t out[4], int core_id, int n_cores)
 {
@@ -94,9 +104,9 @@ void d2d_decode_s8(const int8_t *maps, uint32_t h, uint32_t w, const uint8_t *lu
         }
         su = 2 * (int64_t)cell_px * pj + (int64_t)(cell_px - 1) * s;
         sv = 2 * (int64_t)cell_px * pi + (int64_t)(cell_px - 1) * s;
-        out[0] = (int32_t)(su * 128 / s); /* half pixels * 128 = pixels * 256 */
-        out[1] = (int32_t)(sv * 128 / s);
-        out[2] = (int32_t)(pd * d_max_mm / (255 * s));
-        out[3] = (int32_t)(pl / s);
+        out[0] = div_nonneg(su * 128, s); /* half pixels * 128 = pixels * 256 */
+        out[1] = div_nonneg(sv * 128, s);
+        out[2] = div_nonneg(pd * d_max_mm, 255 * s);
+        out[3] = div_nonneg(pl, s);
     }
 }
