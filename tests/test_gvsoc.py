@@ -162,6 +162,24 @@ def test_gvsoc_kinds_cover_channel_split_and_tiling():
     assert split and tiled
 
 
+def test_gvsoc_conv_last_group_of_3_every_variant(workdir):
+    """The 3-channel x 4-pixel asm blocks of a last group of 3 channels (out_c % 4 == 3, the FCNN
+    head's case) in all four variants (uint8 / int8 input x clamp at 0 / below 0), alone (3
+    channels) and after full groups (7, 11), pointwise and 3x3 with padding, at the default L1
+    and at 8 KiB (more tiles, split channels)."""
+    b = testing.GraphBuilder("tail3_variants", (13, 22, 8), seed=11)
+    mid = b.conv("mid", b.input, 8, dtype="int8", relu=False)
+    t1 = b.conv("t1", b.input, 3, kernel=(1, 1), dtype="int8", relu=False)  # uint8 in, clamp [-128, 127]
+    t2 = b.conv("t2", b.input, 7, hi=150)                                   # uint8 in, clamp [0, 150]
+    t3 = b.conv("t3", mid, 11, kernel=(1, 1), dtype="int8", relu=False)     # int8 in, clamp [-128, 127]
+    t4 = b.conv("t4", mid, 3)                                               # int8 in, clamp [0, 255]
+    graph = b.build([t1, t2, t3, t4], {"input_scale": 1.0 / 255.0, "source": "tests/test_gvsoc.py"})
+    for name, overrides in (("tail3_default", {}), ("tail3_8k", {"l1": L1_8K, "cores": 8, "double_buffer": True})):
+        project = make_project(workdir / name, graph, overrides)
+        report, _ = run(project, graph, frames(graph, 2, seed=6))
+        assert_exact(report)
+
+
 def test_gvsoc_portable_kernels(workdir):
     graph = testing.random_graph("conv3x3_s1", seed=100)
     project = make_project(workdir / "portable", graph, {"l1": L1_8K, "cores": 1})
