@@ -4,7 +4,8 @@ asynchronous cluster DMA, Xpulp through .insn) equals the numpy simulator on eve
 Covering subset: the FCNN-like graph at the default target (36.7 KB L1, 8 cores, double
 buffered) and at 8 KiB / 1 core / single buffered; twelve tests/random_graphs.py kinds at 8 KiB
 (forced tiling) with 8 and 1 cores and double buffering alternating, one of them with
-channel-split tiles; 2D transfers with an L2 stride over mchan's 15-bit field; the portable
+channel-split tiles; 2D transfers with an L2 stride over mchan's 15-bit field; the
+3-channel x 4-pixel blocks of a last group of 3 channels in all four asm variants; the portable
 kernels (XPULP=0) once. Faults injected into a generated
 project (one weight byte; a DMA wait removed; every prefetch into slot 0, the one being
 read) must be caught. Needs GVSoC (`make gvsoc`); under CI=true a missing GVSoC fails.
