@@ -99,7 +99,8 @@ typedef struct d2d_add_params {
  * register-blocked over the kh window rows of kw*in_c contiguous bytes, read in place (no
  * im2col copy). Windows clipped by the padding are blocked by class (top row, left column,
  * ...) through the same loop. Fastest when in_c % 4 == 0 and out_c % 4 == 0 (Xpulp: a block's
- * whole window in one pair of nested hardware loops) and lo == 0. */
+ * whole window in one pair of nested hardware loops) and lo == 0; with out_c % 4 == 3 the last
+ * 3 channels of the interior run as 3-channel x 4-pixel blocks (Xpulp), as fast per MAC. */
 void d2d_conv2d_u8_s8(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
                       const d2d_requant_t *rq, void *out, int core_id, int n_cores);
 void d2d_conv2d_s8_s8(const d2d_tile_geom_t *g, const int8_t *in, const int8_t *w,
