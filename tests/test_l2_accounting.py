@@ -31,7 +31,7 @@ def built(tmp_path_factory):
     if missing:
         rung_unavailable(f"needs {missing}")
     graph = testing.fcnn_like_graph(seed=1)
-    overrides = {"l1": "2k"}
+    overrides = {"l1": "2500"}  # many tiles; the FCNN's decode needs 2,436 B (its per-core sums)
     project = make_project(tmp_path_factory.mktemp("l2acct") / "p", graph, overrides)
     build_shared(project, "rv32")
     return graph, plan_network(graph, load_target("gap8", overrides)), project
@@ -58,7 +58,7 @@ def test_tile_tables_are_what_the_linker_placed(built):
     tables = sum(int(s[1], 16) for s in symbols if len(s) == 4 and (s[3] in ("tiles", "shapes")
                                                                     or s[3].startswith("d2d_layer_l")))
     assert tables == plan.l2_tables_bytes
-    assert sum(len(lp.tiles) for lp in plan.layers) > 2000 and tables < 16 * sum(len(lp.tiles) for lp in plan.layers)
+    assert sum(len(lp.tiles) for lp in plan.layers) > 1500 and tables < 16 * sum(len(lp.tiles) for lp in plan.layers)
 
 
 def test_report_cli_measures_a_build_and_refuses_another_plan(built, tmp_path):
@@ -69,7 +69,7 @@ def test_report_cli_measures_a_build_and_refuses_another_plan(built, tmp_path):
 
     graph.to_onnx(tmp_path / "m.q.onnx")
     out = tmp_path / "r.json"
-    result = CliRunner().invoke(cli, ["report", str(tmp_path / "m.q.onnx"), "--l1", "2k", "--build", str(project),
+    result = CliRunner().invoke(cli, ["report", str(tmp_path / "m.q.onnx"), "--l1", "2500", "--build", str(project),
                                       "--json", str(out)])
     assert result.exit_code == 0, result.output
     data = json.loads(out.read_text())

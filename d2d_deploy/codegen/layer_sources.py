@@ -101,7 +101,7 @@ class L1Layout:
     x0: tuple[int, ...]  # first input
     x1: tuple[int, ...]  # second input (add), else equal to x0
     y: tuple[int, ...]
-    scratch: int  # the kernel's work memory (kernel_select.scratch_bytes; decode's per-core sums)
+    scratch: int  # the kernel's work memory (kernel_select.scratch_bytes; decode's per-core sums), one, not per slot
     total: int  # bytes of L1 this layer occupies (the plan's total + alignment padding)
 
 
@@ -250,6 +250,8 @@ def l1_layout(layer: Layer, lp: LayerPlan) -> L1Layout:
         y.append(off)
         off += align_l1(u.out_bytes)
     scratch = off
+    if scratch > MAX_U16:
+        raise _plan_error(layer, f"L1 scratch offset {scratch} B is beyond the layer table's uint16 field")
     off += align_l1(u.scratch_bytes)
     return L1Layout(tuple(kl), tuple(w), tuple(x0), tuple(x1), tuple(y), scratch, off)
 

@@ -183,7 +183,8 @@ D2D_NOINLINE void blocks_s8(D2D_BLOCKS_ARGS) { conv_blocks_xpulp(run, w, bc, 1, 
  * for the first n pixels of a rectangle-walk run (pixels and jumps 4-byte aligned, windows
  * unclipped): 4 pixels at a time through D2D_HWLOOP_CONV3X4, so no weight row is computed twice
  * and the outputs are stored directly (no part[] buffer); a partial last block repeats its last
- * pixel (same result to the same bytes). */
+ * pixel (same result to the same bytes). Kicks the tile's transfers after its first block, as
+ * blocks_* does (run->kick). */
 D2D_INLINE void conv_tail3_xpulp(const d2d_pixel_run_t *run, int32_t n, int32_t c, const int8_t *w,
                                  const d2d_block_consts_t *bc, int sgn, int lo0)
 {
@@ -226,6 +227,8 @@ D2D_INLINE void conv_tail3_xpulp(const d2d_pixel_run_t *run, int32_t n, int32_t 
         D2D_RQ4(1, a10, a11, a12, a13);
         D2D_RQ4(2, a20, a21, a22, a23);
 #undef D2D_RQ4
+        if (run->kick && left == n) /* (a no-op when the full groups' blocks kicked already) */
+            d2d_dma_kick();
     }
 }
 

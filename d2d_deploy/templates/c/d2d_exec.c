@@ -137,7 +137,7 @@ static void call_setup(d2d_call_t *call, const d2d_layer_t *L, const d2d_tile_t 
     call->w = (const int8_t *)(const void *)(l1 + L->l1.w[w_slot]);
     call->lut = l1 + L->l1.w[w_slot];
     call->y = l1 + L->l1.y[out_slot];
-    call->scratch = l1 + L->l1.scratch;
+    call->scratch = l1 + L->l1_scratch;
 }
 
 /* A tile as the loop uses it: its entry and its shape copied out of the layer's tables. */

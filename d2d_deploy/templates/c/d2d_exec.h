@@ -50,11 +50,10 @@ typedef struct d2d_tile {
 #define D2D_TILE_W_SLOT(t) (((t)->shape_flags >> 14) & 1u)
 #define D2D_TILE_LOAD_PARAMS(t) (((t)->shape_flags >> 15) & 1u)
 
-/* L1 byte offsets from the layer's L1 block, per slot; scratch = the kernel's work memory (one,
- * not per slot); total = the block's bytes (the plan's L1Usage incl. any kernel scratch, each
- * buffer rounded up to 4 bytes). */
+/* L1 byte offsets from the layer's L1 block, per slot; total = the block's bytes (the plan's
+ * L1Usage incl. any kernel scratch, each buffer rounded up to 4 bytes). */
 typedef struct d2d_l1_layout {
-    uint32_t kl[2], w[2], x0[2], x1[2], y[2], scratch, total;
+    uint32_t kl[2], w[2], x0[2], x1[2], y[2], total;
 } d2d_l1_layout_t;
 
 typedef struct d2d_layer {
@@ -66,6 +65,9 @@ typedef struct d2d_layer {
     uint8_t n_cores;          /* cores to fork for the compute */
     uint8_t n_inputs;         /* 2 for add */
     uint8_t in_tensor[2], out_tensor;
+    uint16_t l1_scratch;      /* L1 offset of the kernel's work memory (decode's per-core sums) in
+                                 the layer's block, after the slots (< 64 KiB: L1; it fills the
+                                 padding before l1, so sizeof(d2d_layer_t) is unchanged) */
     d2d_l1_layout_t l1;
     const int8_t *weight;     /* [Cout][w_row] (decode: NULL) */
     uint32_t w_row;           /* bytes of one output channel's weights */
