@@ -4,7 +4,8 @@ asynchronous cluster DMA, Xpulp through .insn) equals the numpy simulator on eve
 Covering subset: the FCNN-like graph at the default target (36.7 KB L1, 8 cores, double
 buffered) and at 8 KiB / 1 core / single buffered; twelve tests/random_graphs.py kinds at 8 KiB
 (forced tiling) with 8 and 1 cores and double buffering alternating, one of them with
-channel-split tiles; 2D transfers with an L2 stride over mchan's 15-bit field; the portable
+channel-split tiles; 2D transfers with an L2 stride over mchan's 15-bit field; the
+3-channel x 4-pixel blocks of a last group of 3 channels in all four asm variants; the portable
 kernels (XPULP=0) once. Faults injected into a generated
 project (one weight byte; a DMA wait removed; every prefetch into slot 0, the one being
 read) must be caught. Needs GVSoC (`make gvsoc`); under CI=true a missing GVSoC fails.
@@ -178,6 +179,24 @@ def test_gvsoc_kinds_cover_channel_split_and_tiling():
             if layer.op in ("conv", "dwconv"):
                 split |= any(t.out_c[1] - t.out_c[0] < graph.out_shape(layer)[2] for t in lp.tiles)
     assert split and tiled
+
+
+def test_gvsoc_conv_last_group_of_3_every_variant(workdir):
+    """The 3-channel x 4-pixel asm blocks of a last group of 3 channels (out_c % 4 == 3, the FCNN
+    head's case) in all four variants (uint8 / int8 input x clamp at 0 / below 0), alone (3
+    channels) and after full groups (7, 11), pointwise and 3x3 with padding, at the default L1
+    and at 8 KiB (more tiles, split channels)."""
+    b = testing.GraphBuilder("tail3_variants", (13, 22, 8), seed=11)
+    mid = b.conv("mid", b.input, 8, dtype="int8", relu=False)
+    t1 = b.conv("t1", b.input, 3, kernel=(1, 1), dtype="int8", relu=False)  # uint8 in, clamp [-128, 127]
+    t2 = b.conv("t2", b.input, 7, hi=150)                                   # uint8 in, clamp [0, 150]
+    t3 = b.conv("t3", mid, 11, kernel=(1, 1), dtype="int8", relu=False)     # int8 in, clamp [-128, 127]
+    t4 = b.conv("t4", mid, 3)                                               # int8 in, clamp [0, 255]
+    graph = b.build([t1, t2, t3, t4], {"input_scale": 1.0 / 255.0, "source": "tests/test_gvsoc.py"})
+    for name, overrides in (("tail3_default", {}), ("tail3_8k", {"l1": L1_8K, "cores": 8, "double_buffer": True})):
+        project = make_project(workdir / name, graph, overrides)
+        report, _ = run(project, graph, frames(graph, 2, seed=6))
+        assert_exact(report)
 
 
 def test_gvsoc_portable_kernels(workdir):

@@ -166,6 +166,17 @@ def conv_cases(rng) -> list[Case]:
             cases.append(conv_case(rng, f"pw_{t}_c{in_c}to{out_c}_s{s}_p{pad}", f"d2d_conv1x1_{t}_s8", t, [1, 2, 8][i % 3],
                                    (int(rng.integers(1, 9)), int(rng.integers(1, 12))), in_c, out_c, (1, 1), (s, s), pad,
                                    clamp=CLAMPS[(i + 1) % 4], extra_rows=3))
+    # out_c % 4 == 3: the last 3 channels in 3-channel x 4-pixel blocks (Xpulp), alone (the FCNN
+    # head's 20x20 32 -> 3 tile on 8 cores) and after full groups, the cores' runs split inside blocks
+    for i, (in_c, out_c, k, pad, hw, n) in enumerate([(32, 3, (1, 1), (0, 0, 0, 0), (20, 20), 8),
+                                                      (16, 7, (1, 1), (0, 0, 0, 0), (5, 7), 3),
+                                                      (8, 11, (1, 1), (0, 0, 0, 0), (4, 9), 8),
+                                                      (16, 3, (3, 3), (1, 1, 1, 1), (7, 9), 8),
+                                                      (8, 7, (3, 3), (0, 1, 1, 0), (6, 8), 3)]):
+        t = ("u8", "s8")[i % 2]
+        kind = "conv1x1" if k == (1, 1) else "conv2d"
+        cases.append(conv_case(rng, f"tail3_{kind}_{t}_c{in_c}to{out_c}_n{n}", f"d2d_{kind}_{t}_s8", t, n, hw, in_c,
+                               out_c, k, (1, 1), pad, clamp=CLAMPS[i % 4], extra_rows=2))
     # single input channel: the 3x3 stride-1 sliding path on every padding pattern and tiny
     # widths (no interior column); other shapes fall back to the general conv
     c1 = [((3, 3), (1, 1), (1, 1, 1, 1), (16, 21)), ((3, 3), (1, 1), (0, 0, 0, 0), (9, 7)),
@@ -272,14 +283,20 @@ def linear_cases(rng) -> list[Case]:
 
 
 def decode_cases(rng) -> list[Case]:
+    """The map split over n cores (shares crossing rows), rows longer than the kernel's int32
+    segment (2048 cells), the S == 0 fallback, and tables at 255 (the largest int32 segment sums)."""
     cases = []
-    for i, (h, w, d_max, cell) in enumerate([(20, 20, 5000, 8), (3, 7, 1234, 5), (1, 1, 9999, 1), (6, 4, 3000, 16)]):
+    for i, (h, w, d_max, cell, n) in enumerate([(20, 20, 5000, 8, 8), (3, 7, 1234, 5, 3), (1, 1, 9999, 1, 1),
+                                                (6, 4, 3000, 16, 8), (20, 20, 5000, 8, 1), (5, 3, 777, 2, 8),
+                                                (2, 2100, 5000, 1, 1), (2, 2100, 4321, 3, 3)]):
         x = rand_x(rng, (1, h, w, 3), "s8")
         lut = rng.integers(0, 256, size=(3, 256))
         if i in (1, 2):
             lut[0, :] = 0  # position map sums to 0: every cell weighs 1 (the fallback branch)
+        if i == 6:
+            lut[:] = 255
         y = sim.decode(x, lut, d_max, cell)[0]
-        cases.append(Case(f"decode_{h}x{w}_cell{cell}", "d2d_decode_s8", 1, [h, w, d_max, cell], x, y, lut=lut))
+        cases.append(Case(f"decode_{h}x{w}_cell{cell}_n{n}", "d2d_decode_s8", n, [h, w, d_max, cell], x, y, lut=lut))
     return cases
 
 
@@ -390,6 +407,25 @@ def test_kernel_function_rule():
     for name in KERNEL_IDS:
         assert f" {name}(" in header, name
     assert all(kernel_select.scratch_bytes(op, (3, 3), 8, 8) == 0 for op in ("conv", "dwconv", "linear", "maxpool"))
+
+
+def test_decode_scratch_is_the_size_of_its_sums(tmp_path):
+    """kernel_select's decode scratch (n_cores x DECODE_SUMS_BYTES + the alignment slack) holds
+    n_cores d2d_decode_sums_t: the struct's size as each compiler at hand sees it."""
+    assert kernel_select.scratch_bytes("decode", (1, 1), 3, 8) == 8 * kernel_select.DECODE_SUMS_BYTES + 4
+    src = tmp_path / "sums_size.c"
+    src.write_text('#include "d2d_kernels.h"\n'
+                   "typedef char size_check[sizeof(d2d_decode_sums_t) == SUMS_BYTES ? 1 : -1];\n")
+    compilers = [cc for cc in ("gcc", "riscv64-unknown-elf-gcc") if shutil.which(cc)]
+    if not compilers:
+        pytest.skip("no C compiler")
+    inc = [f"-I{d}" for d in runtime_build.runtime_include_dirs()]
+    for cc in compilers:
+        arch = ["-march=rv32imc", "-mabi=ilp32", "-ffreestanding"] if cc.startswith("riscv") else []
+        for size, ok in ((kernel_select.DECODE_SUMS_BYTES, True), (kernel_select.DECODE_SUMS_BYTES + 8, False)):
+            res = subprocess.run([cc, *arch, *inc, f"-DSUMS_BYTES={size}", "-c", str(src), "-o", str(tmp_path / "s.o")],
+                                 capture_output=True, text=True)
+            assert (res.returncode == 0) == ok, (cc, size, res.stderr)
 
 
 @pytest.fixture(scope="module")

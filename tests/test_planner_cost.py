@@ -80,7 +80,8 @@ def test_shape_sensitivity():
     favourable = rate((34, 34, 32), 64, valid)  # 3x3, 32 -> 64
     assert 13 < favourable < 20
     assert rate((34, 34, 1), 8, valid) < 5  # one input channel
-    assert rate((34, 34, 32), 3, valid) < favourable / 1.2  # few output channels
+    assert rate((34, 34, 32), 2, valid) < favourable / 1.2  # few output channels
+    assert rate((34, 34, 32), 3, valid) > rate((34, 34, 32), 2, valid)  # a last group of 3: 3 x 4 blocks
     assert rate((34, 34, 30), 64, valid) < favourable / 2  # Cin % 4 != 0: no SIMD
     g = GraphBuilder("shape", (34, 34, 32))
     g.conv("c", "input", 64, p=valid)
@@ -88,8 +89,9 @@ def test_shape_sensitivity():
     # 24 pixels per tile (rows of 3: 3-pixel blocks) split evenly over 8 cores; 25 pixels in rows
     # of 5 leave a 3-pixel block for one pixel per row
     assert cost.tile_compute_cycles(geom, 8, 3, 64, 8) / 24 < cost.tile_compute_cycles(geom, 5, 5, 64, 8) / 25
-    # C_out % 4 leftovers cost a whole 4-channel group
-    assert cost.tile_compute_cycles(geom, 8, 3, 3, 8) == cost.tile_compute_cycles(geom, 8, 3, 4, 8)
+    # C_out % 4 leftovers of 1 or 2 cost a whole 4-channel group, a last group of 3 less
+    assert cost.tile_compute_cycles(geom, 8, 3, 2, 8) == cost.tile_compute_cycles(geom, 8, 3, 4, 8)
+    assert cost.tile_compute_cycles(geom, 8, 3, 3, 8) < cost.tile_compute_cycles(geom, 8, 3, 4, 8)
 
 
 def test_conv_calibration_scales_the_kernel_model_per_path():
@@ -120,7 +122,8 @@ def test_conv_path_names_the_kernel_loop():
 
     assert path((16, 16, 1), 8) == "plane"
     assert path((16, 16, 8), 8) == "simd"
-    assert path((16, 16, 3), 8) == "scalar" and path((16, 16, 8), 3) == "scalar"
+    assert path((16, 16, 8), 3) == "simd" and path((16, 16, 8), 7) == "simd"  # a last group of 3: CONV3X4
+    assert path((16, 16, 3), 8) == "scalar" and path((16, 16, 8), 5) == "scalar" and path((16, 16, 8), 2) == "scalar"
     assert set(load_target("gap8", {})["cost_fit"]["conv_scale"]) == {"plane", "simd", "scalar"}
 
 

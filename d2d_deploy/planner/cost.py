@@ -26,7 +26,8 @@ that instruction counts miss. The kernel model:
   MAC. SEGMENT_OVH per window row (inner loop setup, the jump to the next row), GROUP_OVH per
   block and group (accumulator zeroing, kappa/lambda loads, pointers), CONV_REQUANT per output
   (mul, p.addN, clip, store), PIXEL_OVH per pixel (the block's pixel walk, the call of the
-  channel-group loop and its register saves). C_out % 4 leftovers cost a full 4-channel group.
+  channel-group loop and its register saves). C_out % 4 leftovers cost a full 4-channel group,
+  except a last group of 3 channels with Cin % 4 == 0, which runs 3 channels x 4 pixels a block.
   Pixels whose window the padding clips run through the same blocked loop on shorter row
   segments and are costed as interior pixels.
 - Single-input-channel 3x3 stride-1 conv (FCNN layer 1): output rows split over cores; every
@@ -38,8 +39,10 @@ that instruction counts miss. The kernel model:
   cycles per MAC + REQUANT.
 - Max/average pool (split over output pixels): 2 cycles per window element (scalar) + REQUANT
   for average. Add (split over elements): ADD_ELEM cycles per element. Linear (split over
-  output channels): 3 cycles per 4 MAC (sdotp + 2 loads). Decode: one core, DECODE_CELL cycles
-  per map cell + DECODE_FIXED (four 64-bit divisions).
+  output channels): 3 cycles per 4 MAC (sdotp + 2 loads). Decode (split over cells): the
+  slowest core's share at DECODE_CELL cycles per cell, then the last core adds every core's sums
+  (DECODE_SUMS_CORE per core) and divides; DECODE_FIXED for the split, the barrier and the four
+  64-bit divisions (GVSoC gap8_revc trace of the FCNN's 20x20 decode on 8 cores).
 - A tile costs its slowest core: H_out x W_out tiles whose pixel count is a multiple of
   cores x 3, C_out % 4 == 0 and Cin % 4 == 0 come out cheapest. TCDM bank conflicts slow
   multi-core compute by TCDM_CONTENTION; each tile pays TILE_OVH (team fork, barrier, kernel
@@ -93,8 +96,9 @@ LINEAR_STEP = 3  # per 4 input bytes: sdotp + 2 loads
 TILE_OVH = 300
 LAYER_OVH = 1000
 TCDM_CONTENTION = 1.10
-DECODE_CELL = 30
-DECODE_FIXED = 400
+DECODE_CELL = 30  # 3 map bytes, 3 table bytes, 6 sums (3 mul): 22 instructions + the loop's taken branch
+DECODE_SUMS_CORE = 90  # one core's 7 int64 sums added by the last core (cold code: each line an icache miss)
+DECODE_FIXED = 1900  # the split's divisions, the row segments, the barrier, 4 x __divdi3 (~150 each, cold)
 # The paper's measurement of its FCNN with DORY on GAP8 (Crupi et al., ICRA 2024).
 PAPER_REFERENCE = {"cycles_per_frame": 4_400_000, "fps": 39.0, "cluster_mhz": 175,
                    "source": "Crupi et al., ICRA 2024: FCNN deployed with DORY on GAP8, measured"}
@@ -129,19 +133,23 @@ def _conv4x4_block_group(geom: LayerGeometry) -> int:
 
 
 def _conv_tile(geom: LayerGeometry, th, tw, tc, cores):
-    """The slowest core's share: equal runs of (block, 4-channel group) items; on the simd path
-    4-pixel blocks along each row and one 3-pixel block for a row's last 1..3 pixels."""
+    """The slowest core's share: equal runs of (block, 4-channel group) items. On the simd path
+    with C_out % 4 == 0: 4-pixel blocks along each row ending in 3-pixel ones. Otherwise 3-pixel
+    blocks; with C_in % 4 == 0 a last group of 3 channels runs 4 pixels a block (3 channels x 4
+    pixels: the same loads and dot products as a 4 x 3 block), so its items cost 3/4 of a block."""
     groups = _ceil_div(tc, 4)
-    items = _ceil_div(th * tw, CONV_BLOCK_PIXELS) * groups
-    blocks3 = _ceil_div(items, cores) * _conv_block_group(geom) + _ceil_div(th * tw, cores) * PIXEL_OVH
+    blocks = _ceil_div(th * tw, CONV_BLOCK_PIXELS)
+    block = _conv_block_group(geom)
+    work = _ceil_div(blocks * groups, cores) * block
     if geom.in_shape[2] % 4 != 0:
-        return blocks3
+        return work + _ceil_div(th * tw, cores) * PIXEL_OVH
+    blocks3 = work - (tc % 4 == 3) * (_ceil_div(blocks, cores) * block // 4) + _ceil_div(th * tw, cores) * PIXEL_OVH
     r4 = tw % 4  # the row ends in 4 - r4 three-pixel blocks if it is wide enough, else in one
     tail = np.where(r4 == 0, 0, np.where(3 * (4 - r4) <= tw, 4 - r4, 1))
     full = (tw - np.where(tail > 1, 3 * tail, r4)) // 4
     per_row = np.maximum(full + tail, 1)  # tw >= 1; the max only keeps tw = 0 lanes finite
     items4 = th * per_row * groups
-    item_cost = (full * _conv4x4_block_group(geom) + tail * _conv_block_group(geom)) / per_row
+    item_cost = (full * _conv4x4_block_group(geom) + tail * block) / per_row
     block_cost = (full * BLOCK4_OVH + tail * CONV_BLOCK_PIXELS * PIXEL_OVH) / per_row
     blocks4 = _ceil_div(items4, cores) * item_cost + _ceil_div(th * per_row, cores) * block_cost
     return np.where((tw >= 4) & (tc % 4 == 0), blocks4, blocks3)
@@ -170,7 +178,8 @@ def tile_compute_cycles(geom: LayerGeometry, th, tw, tc, cores: int):
         k = geom.macs_per_output
         work = _ceil_div(tc, cores) * ((k // 4) * LINEAR_STEP + (k % 4) * 3 + REQUANT + ROW_OVH)
     elif geom.op == "decode":
-        return geom.in_shape[0] * geom.in_shape[1] * DECODE_CELL + DECODE_FIXED + TILE_OVH
+        return (_ceil_div(geom.in_shape[0] * geom.in_shape[1], cores) * DECODE_CELL + cores * DECODE_SUMS_CORE
+                + DECODE_FIXED + TILE_OVH)
     else:
         raise ValueError(f"no cost model for op '{geom.op}'")
     return (TCDM_CONTENTION if cores > 1 else 1.0) * work + TILE_OVH
@@ -197,11 +206,12 @@ CONV_PATHS = ("plane", "simd", "scalar")  # conv_path's values: one calibration 
 
 def conv_path(geom: LayerGeometry) -> str:
     """Which kernel path a conv layer's interior takes: "plane" (single input channel, 3x3 s1),
-    "simd" (window rows and output channels in whole words: the Xpulp block loop) or "scalar"
-    (the byte loop: C_in or C_out not a multiple of 4)."""
+    "simd" (window rows in whole words and output channels in groups of 4, or a last group of 3:
+    the Xpulp block loops) or "scalar" (the byte loop: C_in not a multiple of 4, or C_out % 4 is 1
+    or 2)."""
     if uses_plane(geom):
         return "plane"
-    return "simd" if geom.in_shape[2] % 4 == 0 and geom.out_shape[2] % 4 == 0 else "scalar"
+    return "simd" if geom.in_shape[2] % 4 == 0 and geom.out_shape[2] % 4 in (0, 3) else "scalar"
 
 
 def calibration(geom: LayerGeometry, target: dict) -> dict:
