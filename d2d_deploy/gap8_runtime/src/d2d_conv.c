@@ -12,7 +12,7 @@
  * with in_c and out_c multiples of 4 goes in 4-pixel blocks along each output row through one
  * assembly routine per block run, requantization and stores included (conv_interior_4x4,
  * D2D_CONV4X4_DEFINE). Core 0 starts the tile's transfers (d2d_dma_kick) after its first
- * interior block, when the block code is in the icache; after the whole interior on the 4x4
+ * interior block, when the block code is in the icache; at the end of its share on the 4x4
  * path (measured better there, conv_interior_4x4).
  */
 #include <string.h>
@@ -269,10 +269,12 @@ D2D_CONV4X4_DEFINE(d2d_conv4x4_s8, 1, 0)
  * (cols % 4 = 3, 2, 1: 1, 2, 3 of them; a row too short for that ends in one 3-pixel block
  * with its last pixel repeated). The work items, (block, group of 4 output channels) in
  * row-major block order, are dealt out to the cores in contiguous, equal (+-1) runs, as in
- * conv_general. Core 0 starts the tile's transfers only after the interior (conv_general's
- * border part): on GVSoC gap8_revc the FCNN's conv2 took 453 k cycles so, 468 k with the kick
- * at the interior's start, 470 k after core 0's first 3-pixel block, 487 k after its first
- * block (bench_gvsoc.py, 2 frames). Needs in_c and out_c multiples of 4, word-aligned buffers
+ * conv_general. Core 0 starts the tile's transfers only at the end of its share, border pixels
+ * included (conv_general): on GVSoC gap8_revc the FCNN's conv2 took 434 k cycles so, 465 k
+ * with the kick between interior and border, and on main 9449e57's runtime 453 k that way
+ * against 468 k at the interior's start and 487 k after core 0's first block (bench_gvsoc.py,
+ * 2 frames): the cores' L1 accesses stall while a transfer runs. Needs in_c and out_c
+ * multiples of 4, word-aligned buffers
  * and rows of at least 4 pixels; returns 0 (nothing done) otherwise. */
 D2D_CONV_HOT static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
                              const d2d_requant_t *rq, uint8_t *out, int core_id, int n_cores, int sgn,
@@ -735,10 +737,13 @@ static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8
             g1 = g0 < groups ? g0 + 1 : groups;
             d2d_split((n_border + 2) / 3, core_id % parts, parts, &b0, &b1);
         }
-        if (core_id == 0)
-            d2d_dma_kick(); /* the 4x4 interior's kick, or core 0 had no interior block (else a no-op) */
-        if (g1 <= g0 || b1 <= b0 || n_border == 0)
+        if (core_id == 0 && !interior_done)
+            d2d_dma_kick(); /* core 0 had no interior block (else a no-op) */
+        if (g1 <= g0 || b1 <= b0 || n_border == 0) {
+            if (core_id == 0)
+                d2d_dma_kick(); /* the 4x4 interior's kick: the end of core 0's share */
             return;
+        }
         first = 3 * b0;
         last = 3 * b1 < n_border ? 3 * b1 : n_border;
         b.g = g;
@@ -756,6 +761,8 @@ static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8
         for (int32_t s = 0; s < D2D_PENDING_SLOTS; s++)
             if (b.slot[s].n > 0)
                 flush_slot(&b, &b.slot[s]);
+        if (core_id == 0)
+            d2d_dma_kick(); /* likewise (a no-op when kicked already) */
     }
 }
 
