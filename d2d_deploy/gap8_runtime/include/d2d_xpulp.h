@@ -29,9 +29,9 @@
  *                           3 muls first, so no p.addN waits on the mul just before it)
  *  D2D_HWLOOP_CONV4X3(...)  two nested lp.setup loops: a 4-channel x 3-pixel block of the
  *                           general conv over all window rows (see below)
- *  D2D_HWLOOP_C1X2(...)     lp.setup loop over output channels, each 2 outputs of a 3x3
+ *  D2D_HWLOOP_C1X8(...)     lp.setup loop over output channels, each 8 outputs of a 3x3
  *                           single-input-channel window, requantized and stored (conv1's loop)
- *  D2D_HWLOOP_C1X4(...)     the same for 4 pixels (conv1's interior)
+ *  D2D_HWLOOP_C1X2(...)     the same for 2 pixels (conv1's row tails)
  */
 #ifndef D2D_XPULP_H
 #define D2D_XPULP_H
@@ -179,7 +179,7 @@ D2D_XPULP_INLINE int32_t d2d_add_sra(int32_t x, int32_t y, int32_t s)
 D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
 {
     uint32_t v;
-    __asm__("lw %0, 0(%1)" : "=r"(v) : "r"(p), "m"(*(const uint8_t(*)[4])p));
+    __asm__("lw %0, %1" : "=r"(v) : "m"(*(const uint8_t(*)[4])p)); /* "m": offset(base) */
     return v;
 }
 #else
@@ -384,169 +384,205 @@ D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
     } while (0)
 #endif
 
-/* D2D_HWLOOP_C1X2(n, sgn, lo0, rec, a0, a1, a2, b0, b1, b2, o0, o1, shift, lo, hi): n >= 1
- * iterations, one per output channel, of the single-input-channel 3x3 conv on two pixels A and
- * B. rec: the channel records, 5 words each (weight rows 0..2 packed as 3 int8 lanes + a zero
- * lane, then kappa, then lambda; 4-byte aligned), advanced by 20 bytes per iteration; a0..a2,
- * b0..b2: the windows' three row words (activation lanes, int8 if sgn else uint8; lane 3 meets
- * the zero weight lane). Each iteration stores
- *     clamp((kappa * sum_i dot(a_i, w_i) + lambda) >> shift, lo, hi)   (ir.py requantization)
- * at o0 and B's at o1, both advanced by 1 byte; lo0: lo is 0 (one p.clipu instead of p.max +
- * p.min). On Debian GCC: one hardware loop (loop 0) of 5 p.lw, 6 dot products (pv.dotusp.b
- * starts each sum: no zeroing), 2 mul, 2 p.addN (add + arithmetic shift by a register), the
- * clamp and 2 p.sb post-increment; the weight words are loaded 3+ instructions before use. */
+/* The single-input-channel 3x3 conv's loops (conv1). A channel's record is D2D_C1_RECORD_WORDS
+ * 4-byte-aligned words: w0, w1, w2 (its weight rows 0..2 packed as 3 int8 lanes + a zero lane
+ * 3), kappa, lambda, then w0 << 8, w1 << 8, w2 << 8 (the same rows moved up one lane: zero
+ * lane 0). Pixels go in pairs: the pair whose first window starts at input column q reads,
+ * per window row, one word x whose lane j is that row's column q + j (3 words: x0..x2, activation
+ * lanes, int8 if sgn else uint8); its first pixel is sum_i dot(x_i, w_i), its second
+ * sum_i dot(x_i, w_i << 8). Both are requantized as ir.py states,
+ *     clamp((kappa * acc + lambda) >> shift, lo, hi),
+ * and stored as bytes; lo0: lo is 0 (one p.clipu instead of p.max + p.min).
+ *
+ * D2D_HWLOOP_C1X8(n, sgn, lo0, rec, x, o, os, shift, lo, hi): n >= 1 iterations, one per output
+ * channel, of 4 pairs = 8 consecutive pixels; x[t][i]: pair t's word of window row i; the
+ * outputs of pixel p at o + p * os (os: the output pixel stride, bytes); rec advanced by one
+ * record and o by 1 byte per iteration. On Debian GCC: one hardware loop of 8 p.lw (the 5 words
+ * first, the 3 moved rows into the registers of the first 3 once the even pixels are done with
+ * them), 24 dot products (pv.dotusp.b / pv.dotsp.b start each sum: no zeroing), 8 mul, 8 p.addN
+ * (add + arithmetic shift by a register), the clamps and 8 p.sb with register post-increment
+ * (pixels 0, 2, 4, 6, 1, 3, 5, 7: steps 2 os, 2 os, 2 os, -5 os, 2 os, 2 os, 2 os, 1 - 7 os).
+ * No load is used by the instruction after it.
+ *
+ * D2D_HWLOOP_C1X2(n, sgn, lo0, rec, xa, xb, o0, o1, shift, lo, hi): one pair, with its two
+ * pixels' words given apart: the first pixel sum_i dot(xa[i], w_i) at o0, the second
+ * sum_i dot(xb[i], w_i << 8) at o1, both advanced by 1 byte per channel (a pair: xb = xa; a
+ * single last pixel: xb = xa << 8, o1 = o0). On Debian GCC: 8 p.lw, 6 dot products, 2 requants
+ * and 2 p.sb post-increment per channel. */
+#define D2D_C1_RECORD_WORDS 8
 #if defined(D2D_XPULP_IMPL_INSN)
 /* pv.dotusp.b / pv.dotsp.b rd, rs1, rs2 (no accumulation): funct7 1000100 / 1001100;
  * p.addN rd, rs1, rs2: rd = (rd + rs1) >>a rs2[4:0], 0100000 rs2 rs1 010 rd 1011011;
+ * p.sb rs2, rs3(rs1!): 0000000 rs2 rs1 100 rs3 0101011 (store at rs1, then rs1 += rs3);
  * p.sb rs2, 1(rs1!): imm rs2 rs1 000 imm 0101011. */
-#define D2D_XPULP_C1X2_ASM(dot, sdot, clamp, body, N_, REC_, A0_, A1_, A2_, B0_, B1_, B2_, O0_, O1_, SH_, LO_, HI_) \
+/* the clamp: p.clipu rd, rs1, rs2 ([0, rs2]); p.max / p.min */
+#define D2D_XPULP_C1_CLIPU                                                               \
+    ".insn r 0x33, 6, 0x0a, %[sa], %[sa], %[hi]\n\t"                                     \
+    ".insn r 0x33, 6, 0x0a, %[sb], %[sb], %[hi]\n\t"
+#define D2D_XPULP_C1_MAXMIN                                                              \
+    ".insn r 0x33, 6, 0x02, %[sa], %[sa], %[lo]\n\t"                                     \
+    ".insn r 0x33, 6, 0x02, %[sb], %[sb], %[lo]\n\t"                                     \
+    ".insn r 0x33, 4, 0x02, %[sa], %[sa], %[hi]\n\t"                                     \
+    ".insn r 0x33, 4, 0x02, %[sb], %[sb], %[hi]\n\t"
+#define D2D_XPULP_LO_OPERAND(lo) , [lo] "r"(lo)
+/* sa, sb = kappa * sa, kappa * sb, then (+ lambda) >> shift, clamped */
+#define D2D_XPULP_C1_REQUANT2(clamp)                                                     \
+    "mul %[sa], %[sa], %[k]\n\t"                                                         \
+    "mul %[sb], %[sb], %[k]\n\t"                                                         \
+    ".insn r 0x5b, 2, 0x20, %[sa], %[l], %[sh]\n\t"                                      \
+    ".insn r 0x5b, 2, 0x20, %[sb], %[l], %[sh]\n\t"                                      \
+    clamp
+/* two pixels of pairs P and Q with the weight rows in wa, wb, wc; LOADA/B/C: an instruction
+ * placed after the last use of wa / wb / wc (or nothing) */
+#define D2D_XPULP_C1X8_HALF(dot, sdot, clamp, P, Q, LOADA, LOADB, LOADC)                 \
+    ".insn r 0x57, 1, " dot ", %[sa], %[x" P "0], %[wa]\n\t"                             \
+    ".insn r 0x57, 1, " dot ", %[sb], %[x" Q "0], %[wa]\n\t"                             \
+    LOADA                                                                                \
+    ".insn r 0x57, 1, " sdot ", %[sa], %[x" P "1], %[wb]\n\t"                            \
+    ".insn r 0x57, 1, " sdot ", %[sb], %[x" Q "1], %[wb]\n\t"                            \
+    LOADB                                                                                \
+    ".insn r 0x57, 1, " sdot ", %[sa], %[x" P "2], %[wc]\n\t"                            \
+    ".insn r 0x57, 1, " sdot ", %[sb], %[x" Q "2], %[wc]\n\t"                            \
+    LOADC                                                                                \
+    D2D_XPULP_C1_REQUANT2(clamp)
+#define D2D_XPULP_C1_LD(r) ".insn i 0x0b, 2, %[" r "], %[rec], 4\n\t"
+/* window row I's 4 pair words (columns 0..3, 2..5, 4..7, 6..9 from its pointer pI) */
+#define D2D_XPULP_C1_WORDS(I)                                                            \
+    "lw %[x0" I "], 0(%[p" I "])\n\t"                                                    \
+    "lw %[x1" I "], 2(%[p" I "])\n\t"                                                    \
+    "lw %[x2" I "], 4(%[p" I "])\n\t"                                                    \
+    "lw %[x3" I "], 6(%[p" I "])\n\t"
+#define D2D_XPULP_C1_SB(v, step) ".insn r 0x2b, 4, 0, %[" step "], %[o], %[" v "]\n\t"
+#define D2D_XPULP_C1X8_ASM(dot, sdot, clamp, body, N_, REC_, P0_, P1_, P2_, O_, OS_, SH_, LO_, HI_) \
+    do {                                                                                 \
+        uint32_t wa_, wb_, wc_, k_, l_, x00_, x01_, x02_, x10_, x11_, x12_, x20_, x21_, x22_, \
+            x30_, x31_, x32_;                                                            \
+        int32_t sa_, sb_;                                                                \
+        const int32_t s2_ = 2 * (OS_), s5_ = -5 * (OS_), s7_ = 1 - 7 * (OS_);            \
+        __asm__(D2D_XPULP_C1_WORDS("0") D2D_XPULP_C1_WORDS("1") D2D_XPULP_C1_WORDS("2")  \
+                : [x00] "=&r"(x00_), [x01] "=&r"(x01_), [x02] "=&r"(x02_), [x10] "=&r"(x10_), \
+                  [x11] "=&r"(x11_), [x12] "=&r"(x12_), [x20] "=&r"(x20_), [x21] "=&r"(x21_), \
+                  [x22] "=&r"(x22_), [x30] "=&r"(x30_), [x31] "=&r"(x31_), [x32] "=&r"(x32_) \
+                : [p0] "r"(P0_), [p1] "r"(P1_), [p2] "r"(P2_), "m"(*(const uint8_t(*)[10])(P0_)), \
+                  "m"(*(const uint8_t(*)[10])(P1_)), "m"(*(const uint8_t(*)[10])(P2_)));       \
+        __asm__ volatile(".option push\n\t.option norvc\n\t"                             \
+                         ".insn i 0x7b, 4, x0, %[cnt], " body "\n\t"                     \
+                         D2D_XPULP_C1_LD("wa") D2D_XPULP_C1_LD("wb") D2D_XPULP_C1_LD("wc") \
+                         D2D_XPULP_C1_LD("k") D2D_XPULP_C1_LD("l")                       \
+                         D2D_XPULP_C1X8_HALF(dot, sdot, clamp, "0", "1", "", "", "")      \
+                         D2D_XPULP_C1_SB("sa", "s2") D2D_XPULP_C1_SB("sb", "s2")         \
+                         D2D_XPULP_C1X8_HALF(dot, sdot, clamp, "2", "3", D2D_XPULP_C1_LD("wa"), \
+                                             D2D_XPULP_C1_LD("wb"), D2D_XPULP_C1_LD("wc")) \
+                         D2D_XPULP_C1_SB("sa", "s2") D2D_XPULP_C1_SB("sb", "s5")         \
+                         D2D_XPULP_C1X8_HALF(dot, sdot, clamp, "0", "1", "", "", "")     \
+                         D2D_XPULP_C1_SB("sa", "s2") D2D_XPULP_C1_SB("sb", "s2")         \
+                         D2D_XPULP_C1X8_HALF(dot, sdot, clamp, "2", "3", "", "", "")     \
+                         D2D_XPULP_C1_SB("sa", "s2") D2D_XPULP_C1_SB("sb", "s7")         \
+                         ".option pop"                                                   \
+                         : [rec] "+r"(REC_), [o] "+r"(O_), [wa] "=&r"(wa_), [wb] "=&r"(wb_), \
+                           [wc] "=&r"(wc_), [k] "=&r"(k_), [l] "=&r"(l_), [sa] "=&r"(sa_), \
+                           [sb] "=&r"(sb_)                                               \
+                         : [cnt] "r"(N_), [x00] "r"(x00_), [x01] "r"(x01_), [x02] "r"(x02_),  \
+                           [x10] "r"(x10_), [x11] "r"(x11_), [x12] "r"(x12_), [x20] "r"(x20_),  \
+                           [x21] "r"(x21_), [x22] "r"(x22_), [x30] "r"(x30_), [x31] "r"(x31_),  \
+                           [x32] "r"(x32_), [s2] "r"(s2_), [s5] "r"(s5_), [s7] "r"(s7_),     \
+                           [sh] "r"(SH_), [hi] "r"(HI_) LO_                               \
+                         : "memory");                                                    \
+    } while (0)
+/* lp.setup uimm = 2 x the body's instruction count: 128 (64) with p.clipu, 144 (72) with p.max + p.min */
+#define D2D_HWLOOP_C1X8(n, sgn, lo0, rec, p0, p1, p2, o, os, shift, lo, hi)             \
+    do {                                                                                 \
+        if (sgn && lo0)                                                                  \
+            D2D_XPULP_C1X8_ASM("0x4c", "0x5c", D2D_XPULP_C1_CLIPU, "128", n, rec, p0, p1, p2, o, os, shift, , hi); \
+        else if (sgn)                                                                    \
+            D2D_XPULP_C1X8_ASM("0x4c", "0x5c", D2D_XPULP_C1_MAXMIN, "144", n, rec, p0, p1, p2, o, os, shift, \
+                               D2D_XPULP_LO_OPERAND(lo), hi);                            \
+        else if (lo0)                                                                    \
+            D2D_XPULP_C1X8_ASM("0x44", "0x54", D2D_XPULP_C1_CLIPU, "128", n, rec, p0, p1, p2, o, os, shift, , hi); \
+        else                                                                             \
+            D2D_XPULP_C1X8_ASM("0x44", "0x54", D2D_XPULP_C1_MAXMIN, "144", n, rec, p0, p1, p2, o, os, shift, \
+                               D2D_XPULP_LO_OPERAND(lo), hi);                            \
+    } while (0)
+#define D2D_XPULP_C1X2_ASM(dot, sdot, clamp, body, N_, REC_, XA_, XB_, O0_, O1_, SH_, LO_, HI_) \
     do {                                                                                 \
         uint32_t wa_, wb_, wc_, k_, l_;                                                  \
         int32_t sa_, sb_;                                                                \
         __asm__ volatile(".option push\n\t.option norvc\n\t"                             \
                          ".insn i 0x7b, 4, x0, %[cnt], " body "\n\t"                     \
-                         ".insn i 0x0b, 2, %[wa], %[rec], 4\n\t"                         \
-                         ".insn i 0x0b, 2, %[wb], %[rec], 4\n\t"                         \
-                         ".insn i 0x0b, 2, %[wc], %[rec], 4\n\t"                         \
-                         ".insn i 0x0b, 2, %[k], %[rec], 4\n\t"                          \
+                         D2D_XPULP_C1_LD("wa") D2D_XPULP_C1_LD("wb") D2D_XPULP_C1_LD("wc") \
+                         D2D_XPULP_C1_LD("k") D2D_XPULP_C1_LD("l")                       \
                          ".insn r 0x57, 1, " dot ", %[sa], %[a0], %[wa]\n\t"             \
-                         ".insn r 0x57, 1, " dot ", %[sb], %[b0], %[wa]\n\t"             \
-                         ".insn i 0x0b, 2, %[l], %[rec], 4\n\t"                          \
+                         D2D_XPULP_C1_LD("wa")                                           \
                          ".insn r 0x57, 1, " sdot ", %[sa], %[a1], %[wb]\n\t"            \
-                         ".insn r 0x57, 1, " sdot ", %[sb], %[b1], %[wb]\n\t"            \
+                         D2D_XPULP_C1_LD("wb")                                           \
                          ".insn r 0x57, 1, " sdot ", %[sa], %[a2], %[wc]\n\t"            \
+                         D2D_XPULP_C1_LD("wc")                                           \
+                         ".insn r 0x57, 1, " dot ", %[sb], %[b0], %[wa]\n\t"             \
+                         ".insn r 0x57, 1, " sdot ", %[sb], %[b1], %[wb]\n\t"            \
                          ".insn r 0x57, 1, " sdot ", %[sb], %[b2], %[wc]\n\t"            \
-                         "mul %[sa], %[sa], %[k]\n\t"                                    \
-                         "mul %[sb], %[sb], %[k]\n\t"                                    \
-                         ".insn r 0x5b, 2, 0x20, %[sa], %[l], %[sh]\n\t"                 \
-                         ".insn r 0x5b, 2, 0x20, %[sb], %[l], %[sh]\n\t"                 \
-                         clamp                                                           \
+                         D2D_XPULP_C1_REQUANT2(clamp)                                    \
                          ".insn s 0x2b, 0, %[sa], 1(%[o0])\n\t"                          \
                          ".insn s 0x2b, 0, %[sb], 1(%[o1])\n\t"                          \
                          ".option pop"                                                   \
                          : [rec] "+r"(REC_), [o0] "+r"(O0_), [o1] "+r"(O1_), [wa] "=&r"(wa_), \
                            [wb] "=&r"(wb_), [wc] "=&r"(wc_), [k] "=&r"(k_), [l] "=&r"(l_),  \
                            [sa] "=&r"(sa_), [sb] "=&r"(sb_)                              \
-                         : [cnt] "r"(N_), [a0] "r"(A0_), [a1] "r"(A1_), [a2] "r"(A2_),    \
-                           [b0] "r"(B0_), [b1] "r"(B1_), [b2] "r"(B2_), [sh] "r"(SH_),    \
-                           [lo] "r"(LO_), [hi] "r"(HI_)                                  \
+                         : [cnt] "r"(N_), [a0] "r"((XA_)[0]), [a1] "r"((XA_)[1]), [a2] "r"((XA_)[2]), \
+                           [b0] "r"((XB_)[0]), [b1] "r"((XB_)[1]), [b2] "r"((XB_)[2]),     \
+                           [sh] "r"(SH_), [hi] "r"(HI_) LO_                               \
                          : "memory");                                                    \
     } while (0)
-/* the clamp: p.clipu rd, rs1, rs2 ([0, rs2]); p.max / p.min */
-#define D2D_XPULP_C1X2_CLIPU                                                             \
-    ".insn r 0x33, 6, 0x0a, %[sa], %[sa], %[hi]\n\t"                                     \
-    ".insn r 0x33, 6, 0x0a, %[sb], %[sb], %[hi]\n\t"
-#define D2D_XPULP_C1X2_MAXMIN                                                            \
-    ".insn r 0x33, 6, 0x02, %[sa], %[sa], %[lo]\n\t"                                     \
-    ".insn r 0x33, 6, 0x02, %[sb], %[sb], %[lo]\n\t"                                     \
-    ".insn r 0x33, 4, 0x02, %[sa], %[sa], %[hi]\n\t"                                     \
-    ".insn r 0x33, 4, 0x02, %[sb], %[sb], %[hi]\n\t"
-/* lp.setup uimm = 2 x the body's instruction count (19 with p.clipu, 21 with p.max + p.min) */
-#define D2D_HWLOOP_C1X2(n, sgn, lo0, ...)                                                \
+/* lp.setup uimm = 2 x the body's instruction count: 44 (22) with p.clipu, 48 (24) with p.max + p.min */
+#define D2D_HWLOOP_C1X2(n, sgn, lo0, rec, xa, xb, o0, o1, shift, lo, hi)                 \
     do {                                                                                 \
         if (sgn && lo0)                                                                  \
-            D2D_XPULP_C1X2_ASM("0x4c", "0x5c", D2D_XPULP_C1X2_CLIPU, "38", n, __VA_ARGS__);  \
+            D2D_XPULP_C1X2_ASM("0x4c", "0x5c", D2D_XPULP_C1_CLIPU, "44", n, rec, xa, xb, o0, o1, shift, , hi); \
         else if (sgn)                                                                    \
-            D2D_XPULP_C1X2_ASM("0x4c", "0x5c", D2D_XPULP_C1X2_MAXMIN, "42", n, __VA_ARGS__); \
+            D2D_XPULP_C1X2_ASM("0x4c", "0x5c", D2D_XPULP_C1_MAXMIN, "48", n, rec, xa, xb, o0, o1, shift, \
+                               D2D_XPULP_LO_OPERAND(lo), hi);                            \
         else if (lo0)                                                                    \
-            D2D_XPULP_C1X2_ASM("0x44", "0x54", D2D_XPULP_C1X2_CLIPU, "38", n, __VA_ARGS__);  \
+            D2D_XPULP_C1X2_ASM("0x44", "0x54", D2D_XPULP_C1_CLIPU, "44", n, rec, xa, xb, o0, o1, shift, , hi); \
         else                                                                             \
-            D2D_XPULP_C1X2_ASM("0x44", "0x54", D2D_XPULP_C1X2_MAXMIN, "42", n, __VA_ARGS__); \
+            D2D_XPULP_C1X2_ASM("0x44", "0x54", D2D_XPULP_C1_MAXMIN, "48", n, rec, xa, xb, o0, o1, shift, \
+                               D2D_XPULP_LO_OPERAND(lo), hi);                            \
     } while (0)
 #else
-#define D2D_HWLOOP_C1X2(n, sgn, lo0, rec, a0, a1, a2, b0, b1, b2, o0, o1, shift, lo, hi)   \
+/* the pair's pixel with words x (x_i against the record's rows r[0..2] or, moved, r[5..7]) */
+#define D2D_C1_PIXEL_(sgn, lo0, r_, m_, x, shift, lo, hi)                                \
+    d2d_c1_requant_((sgn) ? d2d_sdotsp4(d2d_sdotsp4(d2d_sdotsp4(0, (x)[0], (r_)[m_]), (x)[1], (r_)[m_ + 1]), \
+                                        (x)[2], (r_)[m_ + 2])                            \
+                          : d2d_sdotusp4(d2d_sdotusp4(d2d_sdotusp4(0, (x)[0], (r_)[m_]), (x)[1], (r_)[m_ + 1]), \
+                                         (x)[2], (r_)[m_ + 2]),                          \
+                    (int32_t)(r_)[3], (int32_t)(r_)[4], (lo0), (shift), (lo), (hi))
+D2D_XPULP_INLINE uint8_t d2d_c1_requant_(int32_t acc, int32_t kappa, int32_t lambda, int lo0, int32_t shift,
+                                         int32_t lo, int32_t hi)
+{
+    const int32_t v = d2d_add_sra(kappa * acc, lambda, shift);
+    return (uint8_t)(lo0 ? d2d_clipu_r(v, hi) : d2d_clip(v, lo, hi));
+}
+#define D2D_HWLOOP_C1X8(n, sgn, lo0, rec, p0, p1, p2, o, os, shift, lo, hi)             \
     do {                                                                                 \
         for (int32_t it_ = 0; it_ < (int32_t)(n); it_++) {                               \
             const uint32_t *r_ = (const uint32_t *)(const void *)(rec);                  \
-            const int32_t k_ = (int32_t)r_[3], l_ = (int32_t)r_[4];                      \
-            int32_t sa_ = sgn ? d2d_sdotsp4(0, (a0), r_[0]) : d2d_sdotusp4(0, (a0), r_[0]); \
-            int32_t sb_ = sgn ? d2d_sdotsp4(0, (b0), r_[0]) : d2d_sdotusp4(0, (b0), r_[0]); \
-            sa_ = sgn ? d2d_sdotsp4(sa_, (a1), r_[1]) : d2d_sdotusp4(sa_, (a1), r_[1]);   \
-            sb_ = sgn ? d2d_sdotsp4(sb_, (b1), r_[1]) : d2d_sdotusp4(sb_, (b1), r_[1]);   \
-            sa_ = sgn ? d2d_sdotsp4(sa_, (a2), r_[2]) : d2d_sdotusp4(sa_, (a2), r_[2]);   \
-            sb_ = sgn ? d2d_sdotsp4(sb_, (b2), r_[2]) : d2d_sdotusp4(sb_, (b2), r_[2]);   \
-            sa_ = (k_ * sa_ + l_) >> (shift);                                            \
-            sb_ = (k_ * sb_ + l_) >> (shift);                                            \
-            *(o0)++ = (uint8_t)(lo0 ? d2d_clipu_r(sa_, (hi)) : d2d_clip(sa_, (lo), (hi))); \
-            *(o1)++ = (uint8_t)(lo0 ? d2d_clipu_r(sb_, (hi)) : d2d_clip(sb_, (lo), (hi))); \
-            (rec) += 5;                                                                  \
+            for (int32_t t_ = 0; t_ < 4; t_++) {                                         \
+                const uint32_t x_[3] = {d2d_lw_unaligned((const uint8_t *)(p0) + 2 * t_),   \
+                                        d2d_lw_unaligned((const uint8_t *)(p1) + 2 * t_),   \
+                                        d2d_lw_unaligned((const uint8_t *)(p2) + 2 * t_)};  \
+                (o)[2 * t_ * (os)] = D2D_C1_PIXEL_(sgn, lo0, r_, 0, x_, shift, lo, hi);      \
+                (o)[(2 * t_ + 1) * (os)] = D2D_C1_PIXEL_(sgn, lo0, r_, 5, x_, shift, lo, hi); \
+            }                                                                            \
+            (rec) += D2D_C1_RECORD_WORDS;                                                \
+            (o)++;                                                                       \
         }                                                                                \
     } while (0)
-#endif
-
-/* D2D_HWLOOP_C1X4(n, sgn, lo0, rec, a, b, c, d, o, os, shift, lo, hi): D2D_HWLOOP_C1X2 for four
- * pixels A..D (a, b, c, d: arrays of their 3 row words), stored at o, o + os, o + 2 os, o + 3 os
- * (os: the output pixel stride, bytes), o advanced by 1 byte per channel. On Debian GCC: one
- * hardware loop of 5 p.lw, 12 dot products, 4 mul, 4 p.addN, the clamps and 4 stores (register-
- * offset p.sb for B..D: sb rs2, rs3(rs1) = rs3 rs2 rs1 100 ... 0100011 with rs3 in the rd field). */
-#if defined(D2D_XPULP_IMPL_INSN)
-#define D2D_XPULP_C1X4_HALF(dot, sdot, clamp, P, Q)                                      \
-    ".insn r 0x57, 1, " dot ", %[sa], %[" P "0], %[wa]\n\t"                              \
-    ".insn r 0x57, 1, " dot ", %[sb], %[" Q "0], %[wa]\n\t"                              \
-    ".insn r 0x57, 1, " sdot ", %[sa], %[" P "1], %[wb]\n\t"                             \
-    ".insn r 0x57, 1, " sdot ", %[sb], %[" Q "1], %[wb]\n\t"                             \
-    ".insn r 0x57, 1, " sdot ", %[sa], %[" P "2], %[wc]\n\t"                             \
-    ".insn r 0x57, 1, " sdot ", %[sb], %[" Q "2], %[wc]\n\t"                             \
-    "mul %[sa], %[sa], %[k]\n\t"                                                         \
-    "mul %[sb], %[sb], %[k]\n\t"                                                         \
-    ".insn r 0x5b, 2, 0x20, %[sa], %[l], %[sh]\n\t"                                      \
-    ".insn r 0x5b, 2, 0x20, %[sb], %[l], %[sh]\n\t"                                      \
-    clamp
-#define D2D_XPULP_C1X4_ASM(dot, sdot, clamp, body, N_, REC_, A_, B_, C_, D_, O_, OS_, SH_, LO_, HI_) \
+#define D2D_HWLOOP_C1X2(n, sgn, lo0, rec, xa, xb, o0, o1, shift, lo, hi)                 \
     do {                                                                                 \
-        uint32_t wa_, wb_, wc_, k_, l_;                                                  \
-        int32_t sa_, sb_;                                                                \
-        const int32_t os1_ = (OS_), os2_ = 2 * (OS_), os3_ = 3 * (OS_);                  \
-        __asm__ volatile(".option push\n\t.option norvc\n\t"                             \
-                         ".insn i 0x7b, 4, x0, %[cnt], " body "\n\t"                     \
-                         ".insn i 0x0b, 2, %[wa], %[rec], 4\n\t"                         \
-                         ".insn i 0x0b, 2, %[wb], %[rec], 4\n\t"                         \
-                         ".insn i 0x0b, 2, %[wc], %[rec], 4\n\t"                         \
-                         ".insn i 0x0b, 2, %[k], %[rec], 4\n\t"                          \
-                         ".insn i 0x0b, 2, %[l], %[rec], 4\n\t"                          \
-                         D2D_XPULP_C1X4_HALF(dot, sdot, clamp, "a", "b")                 \
-                         "sb %[sa], 0(%[o])\n\t"                                         \
-                         ".insn r 0x23, 4, 0, %[os1], %[o], %[sb]\n\t"                   \
-                         D2D_XPULP_C1X4_HALF(dot, sdot, clamp, "c", "d")                 \
-                         ".insn r 0x23, 4, 0, %[os2], %[o], %[sa]\n\t"                   \
-                         ".insn r 0x23, 4, 0, %[os3], %[o], %[sb]\n\t"                   \
-                         "addi %[o], %[o], 1\n\t"                                        \
-                         ".option pop"                                                   \
-                         : [rec] "+r"(REC_), [o] "+r"(O_), [wa] "=&r"(wa_), [wb] "=&r"(wb_), \
-                           [wc] "=&r"(wc_), [k] "=&r"(k_), [l] "=&r"(l_), [sa] "=&r"(sa_), \
-                           [sb] "=&r"(sb_)                                               \
-                         : [cnt] "r"(N_), [a0] "r"((A_)[0]), [a1] "r"((A_)[1]), [a2] "r"((A_)[2]), \
-                           [b0] "r"((B_)[0]), [b1] "r"((B_)[1]), [b2] "r"((B_)[2]),         \
-                           [c0] "r"((C_)[0]), [c1] "r"((C_)[1]), [c2] "r"((C_)[2]),         \
-                           [d0] "r"((D_)[0]), [d1] "r"((D_)[1]), [d2] "r"((D_)[2]),         \
-                           [os1] "r"(os1_), [os2] "r"(os2_), [os3] "r"(os3_), [sh] "r"(SH_), \
-                           [hi] "r"(HI_) LO_                                              \
-                         : "memory");                                                    \
-    } while (0)
-/* lp.setup uimm = 2 x the body's instruction count: 34 with p.clipu, 38 with p.max + p.min */
-#define D2D_HWLOOP_C1X4(n, sgn, lo0, rec, a, b, c, d, o, os, shift, lo, hi)              \
-    do {                                                                                 \
-        if (sgn && lo0)                                                                  \
-            D2D_XPULP_C1X4_ASM("0x4c", "0x5c", D2D_XPULP_C1X2_CLIPU, "68", n, rec, a, b, c, d, o, os, shift, , hi); \
-        else if (sgn)                                                                    \
-            D2D_XPULP_C1X4_ASM("0x4c", "0x5c", D2D_XPULP_C1X2_MAXMIN, "76", n, rec, a, b, c, d, o, os, shift, \
-                               D2D_XPULP_LO_OPERAND(lo), hi);                            \
-        else if (lo0)                                                                    \
-            D2D_XPULP_C1X4_ASM("0x44", "0x54", D2D_XPULP_C1X2_CLIPU, "68", n, rec, a, b, c, d, o, os, shift, , hi); \
-        else                                                                             \
-            D2D_XPULP_C1X4_ASM("0x44", "0x54", D2D_XPULP_C1X2_MAXMIN, "76", n, rec, a, b, c, d, o, os, shift, \
-                               D2D_XPULP_LO_OPERAND(lo), hi);                            \
-    } while (0)
-#define D2D_XPULP_LO_OPERAND(lo) , [lo] "r"(lo)
-#else
-#define D2D_HWLOOP_C1X4(n, sgn, lo0, rec, a, b, c, d, o, os, shift, lo, hi)              \
-    do {                                                                                 \
-        uint8_t *o1_ = (o) + (os), *o2_ = (o) + 2 * (os), *o3_ = (o) + 3 * (os), *oa_ = (o); \
-        const uint32_t *ra_ = (rec), *rb_ = (rec);                                       \
-        D2D_HWLOOP_C1X2(n, sgn, lo0, ra_, (a)[0], (a)[1], (a)[2], (b)[0], (b)[1], (b)[2], oa_, o1_, shift, lo, hi); \
-        D2D_HWLOOP_C1X2(n, sgn, lo0, rb_, (c)[0], (c)[1], (c)[2], (d)[0], (d)[1], (d)[2], o2_, o3_, shift, lo, hi); \
-        (o) += (n);                                                                      \
-        (rec) += 5 * (n);                                                                \
+        for (int32_t it_ = 0; it_ < (int32_t)(n); it_++) {                               \
+            const uint32_t *r_ = (const uint32_t *)(const void *)(rec);                  \
+            *(o0)++ = D2D_C1_PIXEL_(sgn, lo0, r_, 0, xa, shift, lo, hi);                 \
+            *(o1)++ = D2D_C1_PIXEL_(sgn, lo0, r_, 5, xb, shift, lo, hi);                 \
+            (rec) += D2D_C1_RECORD_WORDS;                                                \
+        }                                                                                \
     } while (0)
 #endif
 

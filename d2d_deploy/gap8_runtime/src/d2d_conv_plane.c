@@ -176,124 +176,147 @@ D2D_INLINE void c1_border(const d2d_tile_geom_t *g, const uint8_t *in, const int
 }
 
 #ifdef D2D_USE_XPULP
-#define D2D_C1_CHUNK 16 /* output channels whose records one pass keeps (320 B of stack) */
+#define D2D_C1_CHUNK 16 /* output channels whose records one pass keeps (512 B of stack) */
 
-/* Xpulp path of the single-input-channel 3x3 stride-1 conv, output row oh (the caller
- * guarantees in_w >= 4): a window row is 3 input bytes, read as one word (unaligned lw) whose
- * 4th lane meets a zero weight lane, so an output is 3 dot products of (window-row word, packed
- * weight-row word). The interior columns [ow_lo, ow_end) go 4 pixels a pass (the rest 2), whose
- * 12 (6) words serve every channel through one hardware loop (D2D_HWLOOP_C1X4, _C1X2) over the
- * channels' records (3 packed weight words, kappa, lambda). Every other column (the border ones, and the last
- * interior one, whose 4th lane lies past the row) reads its words at the column a =
- * clamp(q0, 0, in_w - 4) nearest its window start q0 with the weight lanes moved by
- * d = q0 - a (padding columns are then never read, and meet zero weight lanes). Rows in the
- * padding get zero weight words. */
-D2D_INLINE void c1_row_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
-                             uint8_t *out, int32_t oh, int32_t ow_lo, int32_t ow_end, int sgn, int lo0)
+/* The records (d2d_xpulp.h, D2D_C1_RECORD_WORDS words each) of output channels [c0, c0 + nc):
+ * weight rows i with inside[i] == 0 (window rows in the padding) are zero words. */
+static void c1_records(uint32_t *rec, const int8_t *w, const d2d_requant_t *rq, int32_t c0, int32_t nc,
+                       const int inside[3])
 {
-    const int32_t in_h = g->in_h, in_w = g->in_w, out_w = g->out_w, out_c = g->out_c;
-    const int32_t r = oh - g->pad_top, pl = g->pad_left;
-    const int32_t shift = rq->shift, lo = rq->lo, hi = rq->hi;
-    uint32_t rec[5 * D2D_C1_CHUNK], moved[5 * D2D_C1_CHUNK];
-    const uint8_t *rows[3];
-    int inside[3];
-    for (int32_t i = 0; i < 3; i++) {
-        inside[i] = r + i >= 0 && r + i < in_h;
-        rows[i] = in + (inside[i] ? r + i : 0) * in_w;
-    }
-    for (int32_t c0 = 0; c0 < out_c; c0 += D2D_C1_CHUNK) {
-        const int32_t nc = out_c - c0 < D2D_C1_CHUNK ? out_c - c0 : D2D_C1_CHUNK;
-        for (int32_t c = 0; c < nc; c++) {
-            for (int32_t i = 0; i < 3; i++) {
-                const int8_t *t = w + (c0 + c) * 9 + 3 * i;
-                rec[5 * c + i] = inside[i] ? (uint32_t)(uint8_t)t[0] | (uint32_t)(uint8_t)t[1] << 8 |
+    for (int32_t c = 0; c < nc; c++, rec += D2D_C1_RECORD_WORDS) {
+        for (int32_t i = 0; i < 3; i++) {
+            const int8_t *t = w + (c0 + c) * 9 + 3 * i;
+            const uint32_t row = inside[i] ? (uint32_t)(uint8_t)t[0] | (uint32_t)(uint8_t)t[1] << 8 |
                                                  (uint32_t)(uint8_t)t[2] << 16
                                            : 0u;
-            }
-            rec[5 * c + 3] = (uint32_t)rq->kappa[c0 + c];
-            rec[5 * c + 4] = (uint32_t)rq->lambda[c0 + c];
+            rec[i] = row;
+            rec[5 + i] = row << 8;
         }
-        {
-            const int32_t q = ow_lo - pl;
-            const uint8_t *p0 = rows[0] + q, *p1 = rows[1] + q, *p2 = rows[2] + q;
-            uint8_t *o = out + (oh * out_w + ow_lo) * out_c + c0;
-            int32_t n = ow_end - ow_lo;
-            for (; n >= 4; n -= 4) {
-                uint32_t wa[3], wb[3], wc[3], wd[3];
-                const uint8_t *p[3] = {p0, p1, p2};
-                for (int32_t i = 0; i < 3; i++) {
-                    wa[i] = d2d_lw_unaligned(p[i]);
-                    wb[i] = d2d_lw_unaligned(p[i] + 1);
-                    wc[i] = d2d_lw_unaligned(p[i] + 2);
-                    wd[i] = d2d_lw_unaligned(p[i] + 3);
-                }
-                const uint32_t *rp = rec;
-                uint8_t *oo = o;
-                D2D_HWLOOP_C1X4(nc, sgn, lo0, rp, wa, wb, wc, wd, oo, out_c, shift, lo, hi);
-                p0 += 4; p1 += 4; p2 += 4;
-                o += 4 * out_c;
-            }
-            for (; n > 0; n -= 2) {
-                const uint32_t a0 = d2d_lw_unaligned(p0), a1 = d2d_lw_unaligned(p1), a2 = d2d_lw_unaligned(p2);
-                /* a last single pixel computes A twice (same bytes to the same place) */
-                const int32_t db = n > 1 ? 1 : 0;
-                const uint32_t b0 = d2d_lw_unaligned(p0 + db), b1 = d2d_lw_unaligned(p1 + db);
-                const uint32_t b2 = d2d_lw_unaligned(p2 + db);
-                const uint32_t *rp = rec;
-                uint8_t *o0 = o, *o1 = o + db * out_c;
-                D2D_HWLOOP_C1X2(nc, sgn, lo0, rp, a0, a1, a2, b0, b1, b2, o0, o1, shift, lo, hi);
-                p0 += 2; p1 += 2; p2 += 2;
-                o += 2 * out_c;
-            }
+        rec[3] = (uint32_t)rq->kappa[c0 + c];
+        rec[4] = (uint32_t)rq->lambda[c0 + c];
+    }
+}
+
+/* A window row's word for the pair of windows starting at column q of `row` (in_w >= 4 bytes):
+ * lane j is row[q + j], or 0 where q + j is outside [0, in_w) (the padding). Read at the
+ * nearest column a in [0, in_w - 4] and moved by the lanes between. */
+D2D_INLINE uint32_t c1_word(const uint8_t *row, int32_t q, int32_t in_w)
+{
+    const int32_t a = q < 0 ? 0 : q > in_w - 4 ? in_w - 4 : q, s = q - a;
+    const uint32_t v = d2d_lw_unaligned(row + a);
+    if (s == 0)
+        return v;
+    if (s <= -4 || s >= 4)
+        return 0u;
+    return s < 0 ? v << (-8 * s) : v >> (8 * s);
+}
+
+/* Window columns q..q+11 of the 3 rows as 3 words each (c1_word), for a pass that leaves the
+ * row (a call: inlined, its column arithmetic turns into induction variables of the pass loop). */
+D2D_NOINLINE void c1_edge_words(const uint8_t *const rows[3], int32_t q, int32_t in_w, uint32_t edge[3][3])
+{
+    for (int32_t i = 0; i < 3; i++)
+        for (int32_t j = 0; j < 3; j++)
+            edge[i][j] = c1_word(rows[i], q + 4 * j, in_w);
+}
+
+/* The 3 words of the pair at window column q: unaligned loads when the 4 columns are in the row. */
+D2D_INLINE void c1_pair_words(const uint8_t *const rows[3], int32_t q, int32_t in_w, uint32_t x[3])
+{
+    if (q >= 0 && q <= in_w - 4) {
+        x[0] = d2d_lw_unaligned(rows[0] + q);
+        x[1] = d2d_lw_unaligned(rows[1] + q);
+        x[2] = d2d_lw_unaligned(rows[2] + q);
+    } else {
+        x[0] = c1_word(rows[0], q, in_w);
+        x[1] = c1_word(rows[1], q, in_w);
+        x[2] = c1_word(rows[2], q, in_w);
+    }
+}
+
+/* Xpulp path of the single-input-channel 3x3 stride-1 conv, output row oh, channels
+ * [c0, c0 + nc) with their records rec (the caller guarantees in_w >= 4; rows[i]: the input row
+ * of window row i, any real row where that row is in the padding, whose records are then
+ * zero). Output pixels go in pairs (d2d_xpulp.h): 8 pixels a pass through D2D_HWLOOP_C1X8,
+ * whose 12 words serve every channel; the pixels left after the last full pass through
+ * D2D_HWLOOP_C1X2, a last odd pixel as a pair whose second word is the first moved up a lane.
+ * A pair's words cover window columns q..q+3; where they leave the row (the border columns)
+ * they are read at the nearest in-row column and moved (c1_word), so padding columns are never
+ * read and meet zero lanes, and every column of the row takes the same loop. */
+D2D_INLINE void c1_row_xpulp(const d2d_tile_geom_t *g, const uint8_t *const rows[3], const uint32_t *rec,
+                             int32_t nc, int32_t shift, int32_t lo, int32_t hi, uint8_t *o_row, int sgn,
+                             int lo0)
+{
+    const int32_t in_w = g->in_w, out_w = g->out_w, out_c = g->out_c, pl = g->pad_left;
+    int32_t ow = 0;
+    for (; ow + 8 <= out_w; ow += 8) {
+        const int32_t q = ow - pl;
+        const uint8_t *p0 = rows[0] + q, *p1 = rows[1] + q, *p2 = rows[2] + q;
+        uint32_t edge[3][3];
+        if (q < 0 || q > in_w - 10) { /* the pass's columns q..q+9 leave the row */
+            c1_edge_words(rows, q, in_w, edge);
+            p0 = (const uint8_t *)edge[0];
+            p1 = (const uint8_t *)edge[1];
+            p2 = (const uint8_t *)edge[2];
         }
-        for (int32_t ow = 0; ow < out_w; ow++) {
-            if (ow >= ow_lo && ow < ow_end) { /* the interior, done above */
-                ow = ow_end - 1;
-                continue;
-            }
-            const int32_t q0 = ow - pl, a = q0 < 0 ? 0 : q0 > in_w - 4 ? in_w - 4 : q0, d = q0 - a;
-            const uint8_t *p0 = rows[0] + a, *p1 = rows[1] + a, *p2 = rows[2] + a;
-            const uint32_t a0 = d2d_lw_unaligned(p0), a1 = d2d_lw_unaligned(p1), a2 = d2d_lw_unaligned(p2);
-            const uint32_t *rp = moved;
-            uint8_t *o0 = out + (oh * out_w + ow) * out_c + c0, *o1 = o0;
-            for (int32_t c = 0; c < nc; c++) {
-                for (int32_t i = 0; i < 3; i++) /* lane j of the word meets weight j - d */
-                    moved[5 * c + i] = d >= 0 ? rec[5 * c + i] << (8 * d) : rec[5 * c + i] >> (-8 * d);
-                moved[5 * c + 3] = rec[5 * c + 3];
-                moved[5 * c + 4] = rec[5 * c + 4];
-            }
-            D2D_HWLOOP_C1X2(nc, sgn, lo0, rp, a0, a1, a2, a0, a1, a2, o0, o1, shift, lo, hi);
-        }
+        const uint32_t *rp = rec;
+        uint8_t *o = o_row + ow * out_c;
+        D2D_HWLOOP_C1X8(nc, sgn, lo0, rp, p0, p1, p2, o, out_c, shift, lo, hi);
+    }
+    for (; ow < out_w; ow += 2) {
+        uint32_t xa[3], xb[3];
+        c1_pair_words(rows, ow - pl, in_w, xa);
+        const int pair = ow + 1 < out_w;
+        for (int32_t i = 0; i < 3; i++) /* a last single pixel: its own window, moved up a lane */
+            xb[i] = pair ? xa[i] : xa[i] << 8;
+        const uint32_t *rp = rec;
+        uint8_t *o0 = o_row + ow * out_c, *o1 = o0 + (pair ? out_c : 0);
+        D2D_HWLOOP_C1X2(nc, sgn, lo0, rp, xa, xb, o0, o1, shift, lo, hi);
     }
 }
 
 #define D2D_C1_ROW_ARGS                                                                 \
-    const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq, uint8_t *out, \
-        int32_t oh, int32_t ow_lo, int32_t ow_end
-D2D_NOINLINE void c1_row_u8_lo0(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, in, w, rq, out, oh, ow_lo, ow_end, 0, 1); }
-D2D_NOINLINE void c1_row_u8(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, in, w, rq, out, oh, ow_lo, ow_end, 0, 0); }
-D2D_NOINLINE void c1_row_s8_lo0(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, in, w, rq, out, oh, ow_lo, ow_end, 1, 1); }
-D2D_NOINLINE void c1_row_s8(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, in, w, rq, out, oh, ow_lo, ow_end, 1, 0); }
+    const d2d_tile_geom_t *g, const uint8_t *const rows[3], const uint32_t *rec, int32_t nc, int32_t shift, \
+        int32_t lo, int32_t hi, uint8_t *o_row
+D2D_NOINLINE void c1_row_u8_lo0(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, rows, rec, nc, shift, lo, hi, o_row, 0, 1); }
+D2D_NOINLINE void c1_row_u8(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, rows, rec, nc, shift, lo, hi, o_row, 0, 0); }
+D2D_NOINLINE void c1_row_s8_lo0(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, rows, rec, nc, shift, lo, hi, o_row, 1, 1); }
+D2D_NOINLINE void c1_row_s8(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, rows, rec, nc, shift, lo, hi, o_row, 1, 0); }
 
 /* The single-input-channel conv, 3x3 stride 1, on rows [oh_begin, oh_end) with Xpulp: by
- * c1_row_* when the tile is at least 4 columns wide and every window starts within 2 columns
- * of it (pad_left <= 2, out_w <= in_w - 1 + pad_left), else per pixel and channel, scalar. */
+ * c1_row_* when the tile is at least 4 columns wide, per chunk of D2D_C1_CHUNK output channels
+ * whose records are built once (again only where the window rows in the padding change, at the
+ * top and bottom rows); else per pixel and channel, scalar. */
 static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
                           uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn)
 {
-    const int32_t out_w = g->out_w, out_c = g->out_c;
-    int32_t ow_lo, ow_hi;
-    d2d_interior_cols_3x3(g, &ow_lo, &ow_hi);
-    const int32_t ow_end = ow_hi > ow_lo ? ow_hi - 1 : ow_lo;
+    const int32_t in_h = g->in_h, in_w = g->in_w, out_w = g->out_w, out_c = g->out_c;
     void (*row)(D2D_C1_ROW_ARGS) = sgn ? (rq->lo == 0 ? c1_row_s8_lo0 : c1_row_s8) : (rq->lo == 0 ? c1_row_u8_lo0 : c1_row_u8);
-    const int words = g->in_w >= 4 && g->pad_left <= 2 && out_w <= g->in_w + g->pad_left;
-    for (int32_t oh = oh_begin; oh < oh_end; oh++) {
-        uint8_t *o = out + oh * out_w * out_c;
-        if (words)
-            row(g, in, w, rq, out, oh, ow_lo, ow_end);
-        else
+    if (in_w < 4) {
+        for (int32_t oh = oh_begin; oh < oh_end; oh++)
             for (int32_t c = 0; c < out_c; c++)
-                c1_border(g, in, w, rq, o, oh, c, 0, 0, sgn);
+                c1_border(g, in, w, rq, out + oh * out_w * out_c, oh, c, 0, 0, sgn);
+        return;
+    }
+    uint32_t rec[D2D_C1_RECORD_WORDS * D2D_C1_CHUNK];
+    for (int32_t c0 = 0; c0 < out_c; c0 += D2D_C1_CHUNK) {
+        const int32_t nc = out_c - c0 < D2D_C1_CHUNK ? out_c - c0 : D2D_C1_CHUNK;
+        int built = -1; /* the inside[] pattern rec holds, as 3 bits */
+        for (int32_t oh = oh_begin; oh < oh_end; oh++) {
+            const int32_t r = oh - g->pad_top;
+            const uint8_t *rows[3];
+            int inside[3], pattern = 0;
+            for (int32_t i = 0; i < 3; i++) {
+                inside[i] = r + i >= 0 && r + i < in_h;
+                rows[i] = in + (inside[i] ? r + i : 0) * in_w; /* a padding row: read any real one */
+                pattern |= inside[i] << i;
+            }
+            if (pattern != built) {
+                c1_records(rec, w, rq, c0, nc, inside);
+                built = pattern;
+            }
+            row(g, rows, rec, nc, rq->shift, rq->lo, rq->hi, out + oh * out_w * out_c + c0);
+        }
     }
 }
 #endif
