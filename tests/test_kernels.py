@@ -165,6 +165,13 @@ def conv_cases(rng) -> list[Case]:
         for t in ("u8", "s8"):
             cases.append(conv_case(rng, f"c1_{t}_{k}s{s}_p{pad}_{hw}", f"d2d_conv2d_c1_{t}_s8", t, [1, 2, 3, 8][i % 4],
                                    hw, 1, int(rng.choice([1, 3, 8])), k, s, pad, clamp=CLAMPS[i % 4], extra_rows=2))
+    # the Xpulp path's 8-pixel passes: a pass leaving the row on the right (out_w 16, pad 1),
+    # 2 pixels of padding on one side, a last odd pixel, more channels than one record chunk (16)
+    for i, (pad, hw, out_c) in enumerate([((1, 1, 1, 1), (5, 16), 8), ((0, 2, 1, 2), (4, 19), 20),
+                                          ((2, 0, 0, 1), (6, 25), 17), ((1, 1, 1, 1), (3, 4), 16)]):
+        for t in ("u8", "s8"):
+            cases.append(conv_case(rng, f"c1_pass_{t}_p{pad}_{hw}_c{out_c}", f"d2d_conv2d_c1_{t}_s8", t, [2, 8, 3, 1][i],
+                                   hw, 1, out_c, (3, 3), (1, 1), pad, clamp=CLAMPS[(i + 1) % 4], extra_rows=2))
     return cases
 
 

@@ -37,9 +37,14 @@ def test_pinned_fcnn_conv5_full_layer_tile():
 
 def test_pinned_single_channel_layer1_tile():
     # conv1: 3x3 s1, 1 -> 8: the single-input-channel kernel, rows over cores: 8 rows / 8 = 1 row
-    # per core, 8 channels x (160 x 10 + 125) = 13,800; x 1.10 + 300 = 15,480.
+    # per core of 160 pixels = 20 passes of 8, no pair left, one chunk of records: 20 x (8 x 64
+    # + 30) + 160 = 11,000, + 8 records x 30 = 11,240; x 1.10 + 300 = 12,664.
     g = geom_of(fcnn_graph(), "conv1")
-    assert cost.tile_compute_cycles(g, 8, 160, 8, 8) == pytest.approx(15_480)
+    assert cost.tile_compute_cycles(g, 8, 160, 8, 8) == pytest.approx(12_664)
+    # 13 pixels (1 pass + 3 pairs, the last a single pixel), 20 channels (2 record chunks), 2 rows
+    # on one core: 2 x (1 x (20 x 64 + 2 x 30) + 3 x (20 x 22 + 2 x 40) + 2 x 160) = 6,440,
+    # + 20 x 30 = 7,040 (no contention on one core) + 300 = 7,340.
+    assert cost.tile_compute_cycles(g, 2, 13, 20, 1) == pytest.approx(7_340)
 
 
 def test_double_buffered_layer_time():
@@ -68,7 +73,7 @@ def test_shape_sensitivity():
     valid = (0, 0, 0, 0)
     favourable = rate((34, 34, 32), 64, valid)  # 3x3, 32 -> 64
     assert 13 < favourable < 20
-    assert rate((34, 34, 1), 8, valid) < 5  # one input channel
+    assert rate((34, 34, 1), 8, valid) < favourable / 2  # one input channel: 9 MAC in 3 sdotp per output
     assert rate((34, 34, 32), 3, valid) < favourable / 1.2  # few output channels
     assert rate((34, 34, 30), 64, valid) < favourable / 2  # Cin % 4 != 0: no SIMD
     g = GraphBuilder("shape", (34, 34, 32))

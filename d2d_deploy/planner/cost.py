@@ -19,10 +19,13 @@ that instruction counts miss. The kernel model:
   channel-group loop and its register saves). C_out % 4 leftovers cost a full 4-channel group.
   Pixels whose window the padding clips run through the same blocked loop on shorter row
   segments and are costed as interior pixels.
-- Single-input-channel 3x3 stride-1 conv (FCNN layer 1): output rows split over cores; every
-  window row is one (unaligned) word against a packed weight word, 4 pixels a pass through a
-  hardware loop over the channels (5 loads, 12 sdotp, 4 requantizations): C1_ELEM cycles per
-  output element + C1_ROW_OVH per channel row (its weight records, the 3 edge columns).
+- Single-input-channel 3x3 stride-1 conv (FCNN layer 1): output rows split over cores; pixels
+  in pairs, one (unaligned) word per window row serving both against the packed weight rows
+  and their copies moved up a lane; 8 pixels a pass through a hardware loop over the channels,
+  C1_PASS cycles per channel (8 loads, 24 sdotp, 8 requantizations) + C1_PASS_OVH per pass
+  and chunk of C1_CHUNK channels (its 12 row words, pointers); the pairs after the last full
+  pass C1_PAIR per channel + C1_PAIR_OVH; C1_ROW_OVH per row and chunk (setup, the words of
+  passes that leave the row), C1_RECORD per channel and tile (its record).
   Depthwise 3x3 stride-1: a sliding 3x3 window with the 9 weights in registers, PLANE_ELEM
   cycles per output element (+ PLANE_ROW_OVH per channel row); other depthwise shapes DW_MAC
   cycles per MAC + REQUANT.
@@ -65,8 +68,13 @@ GROUP_OVH = 56  # per 4-channel group of a block: 12 accumulator zeroings, 8 kap
 PIXEL_OVH = 32  # per output pixel: a third of a block's pixel walk (3 pixels taken, channel range, call)
 CONV_REQUANT = 4  # general conv: mul, p.addN (add + shift), p.clipu, store
 REQUANT = 5  # other kernels: mul, add, shift, clamp, store
-C1_ELEM = 10  # single-input-channel 3x3: (5 loads + 12 sdotp + 16 requant + 1) / 4 pixels + the pass's loads
-C1_ROW_OVH = 125  # per channel row: its weight record, 3 edge columns with lane-moved records
+C1_CHUNK = 16  # D2D_C1_CHUNK in gap8_runtime/src/d2d_conv_plane.c: output channels per record set
+C1_PASS = 64  # single-input-channel 3x3, per channel of an 8-pixel pass: 8 loads + 24 sdotp + 8 x (mul, p.addN, p.clipu, p.sb)
+C1_PASS_OVH = 30  # per pass: its 12 row words (unaligned loads), pointers, loop
+C1_PAIR = 22  # per channel of a pair after the last full pass: 8 loads + 6 sdotp + 2 x 4
+C1_PAIR_OVH = 40  # per such pair: its 3 row words moved into the row
+C1_ROW_OVH = 160  # per row: setup, the 9 words of a pass that leaves the row
+C1_RECORD = 30  # per channel and tile: its record (3 packed weight rows, their moved copies, kappa, lambda)
 PLANE_ELEM = 18  # depthwise sliding 3x3 window: 3 loads + 9 mac + requant + pointer bumps
 PLANE_ROW_OVH = 40  # per channel row: 9 weights x kappa, row pointers
 DW_MAC = 3
@@ -115,7 +123,9 @@ def tile_compute_cycles(geom: LayerGeometry, th, tw, tc, cores: int):
     rows = _ceil_div(th, cores)
     pixels = _ceil_div(th * tw, cores)
     if geom.op == "conv" and uses_plane(geom):
-        work = rows * tc * (tw * C1_ELEM + C1_ROW_OVH)
+        passes, pairs, chunks = tw // 8, _ceil_div(tw % 8, 2), _ceil_div(tc, C1_CHUNK)
+        work = (rows * (passes * (tc * C1_PASS + chunks * C1_PASS_OVH) + pairs * (tc * C1_PAIR + chunks * C1_PAIR_OVH)
+                        + chunks * C1_ROW_OVH) + tc * C1_RECORD)
     elif geom.op == "dwconv" and uses_plane(geom):
         work = rows * tc * (tw * PLANE_ELEM + PLANE_ROW_OVH)
     elif geom.op == "conv":

@@ -179,21 +179,25 @@ D2D_INLINE void c1_border(const d2d_tile_geom_t *g, const uint8_t *in, const int
 #define D2D_C1_CHUNK 16 /* output channels whose records one pass keeps (512 B of stack) */
 
 /* The records (d2d_xpulp.h, D2D_C1_RECORD_WORDS words each) of output channels [c0, c0 + nc):
- * weight rows i with inside[i] == 0 (window rows in the padding) are zero words. */
-static void c1_records(uint32_t *rec, const int8_t *w, const d2d_requant_t *rq, int32_t c0, int32_t nc,
-                       const int inside[3])
+ * weight rows i with inside[i] == 0 (window rows in the padding) are zero words. A channel's 9
+ * weight bytes are read as 3 words at bytes 0, 3 and 5 of them (all inside its 9 bytes). */
+D2D_NOINLINE void c1_records(uint32_t *rec, const int8_t *w, const d2d_requant_t *rq, int32_t c0, int32_t nc,
+                             const int inside[3])
 {
-    for (int32_t c = 0; c < nc; c++, rec += D2D_C1_RECORD_WORDS) {
-        for (int32_t i = 0; i < 3; i++) {
-            const int8_t *t = w + (c0 + c) * 9 + 3 * i;
-            const uint32_t row = inside[i] ? (uint32_t)(uint8_t)t[0] | (uint32_t)(uint8_t)t[1] << 8 |
-                                                 (uint32_t)(uint8_t)t[2] << 16
-                                           : 0u;
-            rec[i] = row;
-            rec[5 + i] = row << 8;
-        }
+    const uint32_t m0 = inside[0] ? 0xffffffu : 0u, m1 = inside[1] ? 0xffffffu : 0u;
+    const uint32_t m2 = inside[2] ? 0xffffffu : 0u;
+    const int8_t *t = w + c0 * 9;
+    for (int32_t c = 0; c < nc; c++, rec += D2D_C1_RECORD_WORDS, t += 9) {
+        const uint32_t r0 = d2d_lw_unaligned(t) & m0, r1 = d2d_lw_unaligned(t + 3) & m1;
+        const uint32_t r2 = (d2d_lw_unaligned(t + 5) >> 8) & m2;
+        rec[0] = r0;
+        rec[1] = r1;
+        rec[2] = r2;
         rec[3] = (uint32_t)rq->kappa[c0 + c];
         rec[4] = (uint32_t)rq->lambda[c0 + c];
+        rec[5] = r0 << 8;
+        rec[6] = r1 << 8;
+        rec[7] = r2 << 8;
     }
 }
 
@@ -220,84 +224,21 @@ D2D_NOINLINE void c1_edge_words(const uint8_t *const rows[3], int32_t q, int32_t
             edge[i][j] = c1_word(rows[i], q + 4 * j, in_w);
 }
 
-/* The 3 words of the pair at window column q: unaligned loads when the 4 columns are in the row. */
-D2D_INLINE void c1_pair_words(const uint8_t *const rows[3], int32_t q, int32_t in_w, uint32_t x[3])
+/* Xpulp path of the single-input-channel 3x3 stride-1 conv on output rows [oh_begin, oh_end)
+ * (in_w >= 4), per chunk of D2D_C1_CHUNK output channels whose records are built once (again
+ * only where the window rows in the padding change: the top and bottom rows; a padding row's
+ * pointer is any real row, its records zero). Output pixels go in pairs (d2d_xpulp.h): 8 pixels
+ * a pass through D2D_HWLOOP_C1X8, whose 12 words serve every channel of the chunk; the pixels
+ * left after the last full pass through D2D_HWLOOP_C1X2, a last odd pixel as a pair whose
+ * second word is the first moved up a lane. A pair's words cover window columns q..q+3; where
+ * they leave the row (the border columns) they are read at the nearest in-row column and moved
+ * (c1_word), so padding columns are never read and meet zero lanes, and every column takes the
+ * same loop. */
+D2D_INLINE void c1_rows_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
+                              uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn, int lo0)
 {
-    if (q >= 0 && q <= in_w - 4) {
-        x[0] = d2d_lw_unaligned(rows[0] + q);
-        x[1] = d2d_lw_unaligned(rows[1] + q);
-        x[2] = d2d_lw_unaligned(rows[2] + q);
-    } else {
-        x[0] = c1_word(rows[0], q, in_w);
-        x[1] = c1_word(rows[1], q, in_w);
-        x[2] = c1_word(rows[2], q, in_w);
-    }
-}
-
-/* Xpulp path of the single-input-channel 3x3 stride-1 conv, output row oh, channels
- * [c0, c0 + nc) with their records rec (the caller guarantees in_w >= 4; rows[i]: the input row
- * of window row i, any real row where that row is in the padding, whose records are then
- * zero). Output pixels go in pairs (d2d_xpulp.h): 8 pixels a pass through D2D_HWLOOP_C1X8,
- * whose 12 words serve every channel; the pixels left after the last full pass through
- * D2D_HWLOOP_C1X2, a last odd pixel as a pair whose second word is the first moved up a lane.
- * A pair's words cover window columns q..q+3; where they leave the row (the border columns)
- * they are read at the nearest in-row column and moved (c1_word), so padding columns are never
- * read and meet zero lanes, and every column of the row takes the same loop. */
-D2D_INLINE void c1_row_xpulp(const d2d_tile_geom_t *g, const uint8_t *const rows[3], const uint32_t *rec,
-                             int32_t nc, int32_t shift, int32_t lo, int32_t hi, uint8_t *o_row, int sgn,
-                             int lo0)
-{
-    const int32_t in_w = g->in_w, out_w = g->out_w, out_c = g->out_c, pl = g->pad_left;
-    int32_t ow = 0;
-    for (; ow + 8 <= out_w; ow += 8) {
-        const int32_t q = ow - pl;
-        const uint8_t *p0 = rows[0] + q, *p1 = rows[1] + q, *p2 = rows[2] + q;
-        uint32_t edge[3][3];
-        if (q < 0 || q > in_w - 10) { /* the pass's columns q..q+9 leave the row */
-            c1_edge_words(rows, q, in_w, edge);
-            p0 = (const uint8_t *)edge[0];
-            p1 = (const uint8_t *)edge[1];
-            p2 = (const uint8_t *)edge[2];
-        }
-        const uint32_t *rp = rec;
-        uint8_t *o = o_row + ow * out_c;
-        D2D_HWLOOP_C1X8(nc, sgn, lo0, rp, p0, p1, p2, o, out_c, shift, lo, hi);
-    }
-    for (; ow < out_w; ow += 2) {
-        uint32_t xa[3], xb[3];
-        c1_pair_words(rows, ow - pl, in_w, xa);
-        const int pair = ow + 1 < out_w;
-        for (int32_t i = 0; i < 3; i++) /* a last single pixel: its own window, moved up a lane */
-            xb[i] = pair ? xa[i] : xa[i] << 8;
-        const uint32_t *rp = rec;
-        uint8_t *o0 = o_row + ow * out_c, *o1 = o0 + (pair ? out_c : 0);
-        D2D_HWLOOP_C1X2(nc, sgn, lo0, rp, xa, xb, o0, o1, shift, lo, hi);
-    }
-}
-
-#define D2D_C1_ROW_ARGS                                                                 \
-    const d2d_tile_geom_t *g, const uint8_t *const rows[3], const uint32_t *rec, int32_t nc, int32_t shift, \
-        int32_t lo, int32_t hi, uint8_t *o_row
-D2D_NOINLINE void c1_row_u8_lo0(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, rows, rec, nc, shift, lo, hi, o_row, 0, 1); }
-D2D_NOINLINE void c1_row_u8(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, rows, rec, nc, shift, lo, hi, o_row, 0, 0); }
-D2D_NOINLINE void c1_row_s8_lo0(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, rows, rec, nc, shift, lo, hi, o_row, 1, 1); }
-D2D_NOINLINE void c1_row_s8(D2D_C1_ROW_ARGS) { c1_row_xpulp(g, rows, rec, nc, shift, lo, hi, o_row, 1, 0); }
-
-/* The single-input-channel conv, 3x3 stride 1, on rows [oh_begin, oh_end) with Xpulp: by
- * c1_row_* when the tile is at least 4 columns wide, per chunk of D2D_C1_CHUNK output channels
- * whose records are built once (again only where the window rows in the padding change, at the
- * top and bottom rows); else per pixel and channel, scalar. */
-static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
-                          uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn)
-{
-    const int32_t in_h = g->in_h, in_w = g->in_w, out_w = g->out_w, out_c = g->out_c;
-    void (*row)(D2D_C1_ROW_ARGS) = sgn ? (rq->lo == 0 ? c1_row_s8_lo0 : c1_row_s8) : (rq->lo == 0 ? c1_row_u8_lo0 : c1_row_u8);
-    if (in_w < 4) {
-        for (int32_t oh = oh_begin; oh < oh_end; oh++)
-            for (int32_t c = 0; c < out_c; c++)
-                c1_border(g, in, w, rq, out + oh * out_w * out_c, oh, c, 0, 0, sgn);
-        return;
-    }
+    const int32_t in_h = g->in_h, in_w = g->in_w, out_w = g->out_w, out_c = g->out_c, pl = g->pad_left;
+    const int32_t shift = rq->shift, lo = rq->lo, hi = rq->hi;
     uint32_t rec[D2D_C1_RECORD_WORDS * D2D_C1_CHUNK];
     for (int32_t c0 = 0; c0 < out_c; c0 += D2D_C1_CHUNK) {
         const int32_t nc = out_c - c0 < D2D_C1_CHUNK ? out_c - c0 : D2D_C1_CHUNK;
@@ -308,16 +249,70 @@ static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int
             int inside[3], pattern = 0;
             for (int32_t i = 0; i < 3; i++) {
                 inside[i] = r + i >= 0 && r + i < in_h;
-                rows[i] = in + (inside[i] ? r + i : 0) * in_w; /* a padding row: read any real one */
+                rows[i] = in + (inside[i] ? r + i : 0) * in_w;
                 pattern |= inside[i] << i;
             }
             if (pattern != built) {
                 c1_records(rec, w, rq, c0, nc, inside);
                 built = pattern;
             }
-            row(g, rows, rec, nc, rq->shift, rq->lo, rq->hi, out + oh * out_w * out_c + c0);
+            uint8_t *o_row = out + oh * out_w * out_c + c0;
+            int32_t ow = 0;
+            for (; ow + 8 <= out_w; ow += 8) {
+                const int32_t q = ow - pl;
+                const uint8_t *p0, *p1, *p2;
+                uint32_t edge[3][3];
+                if (q >= 0 && q <= in_w - 10) {
+                    p0 = rows[0] + q;
+                    p1 = rows[1] + q;
+                    p2 = rows[2] + q;
+                } else { /* the pass's columns q..q+9 leave the row */
+                    c1_edge_words(rows, q, in_w, edge);
+                    p0 = (const uint8_t *)edge[0];
+                    p1 = (const uint8_t *)edge[1];
+                    p2 = (const uint8_t *)edge[2];
+                }
+                const uint32_t *rp = rec;
+                uint8_t *o = o_row + ow * out_c;
+                D2D_HWLOOP_C1X8(nc, sgn, lo0, rp, p0, p1, p2, o, out_c, shift, lo, hi);
+            }
+            for (; ow < out_w; ow += 2) {
+                uint32_t xa[3], xb[3];
+                const int pair = ow + 1 < out_w;
+                for (int32_t i = 0; i < 3; i++) { /* a last single pixel: its window moved up a lane */
+                    xa[i] = c1_word(rows[i], ow - pl, in_w);
+                    xb[i] = pair ? xa[i] : xa[i] << 8;
+                }
+                const uint32_t *rp = rec;
+                uint8_t *o0 = o_row + ow * out_c, *o1 = o0 + (pair ? out_c : 0);
+                D2D_HWLOOP_C1X2(nc, sgn, lo0, rp, xa, xb, o0, o1, shift, lo, hi);
+            }
         }
     }
+}
+
+#define D2D_C1_ROWS_ARGS                                                                \
+    const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq, uint8_t *out, \
+        int32_t oh_begin, int32_t oh_end
+D2D_NOINLINE void c1_rows_u8_lo0(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out, oh_begin, oh_end, 0, 1); }
+D2D_NOINLINE void c1_rows_u8(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out, oh_begin, oh_end, 0, 0); }
+D2D_NOINLINE void c1_rows_s8_lo0(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out, oh_begin, oh_end, 1, 1); }
+D2D_NOINLINE void c1_rows_s8(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out, oh_begin, oh_end, 1, 0); }
+
+/* The single-input-channel conv, 3x3 stride 1, on rows [oh_begin, oh_end) with Xpulp: by
+ * c1_rows_* when the tile is at least 4 columns wide, else per pixel and channel, scalar. */
+static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
+                          uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn)
+{
+    const int32_t out_w = g->out_w, out_c = g->out_c;
+    if (g->in_w >= 4) {
+        (sgn ? (rq->lo == 0 ? c1_rows_s8_lo0 : c1_rows_s8) : (rq->lo == 0 ? c1_rows_u8_lo0 : c1_rows_u8))(
+            g, in, w, rq, out, oh_begin, oh_end);
+        return;
+    }
+    for (int32_t oh = oh_begin; oh < oh_end; oh++)
+        for (int32_t c = 0; c < out_c; c++)
+            c1_border(g, in, w, rq, out + oh * out_w * out_c, oh, c, 0, 0, sgn);
 }
 #endif
 
