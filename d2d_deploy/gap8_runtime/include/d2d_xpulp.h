@@ -503,6 +503,75 @@ D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
             D2D_XPULP_C1X8_ASM("0x44", "0x54", D2D_XPULP_C1_MAXMIN, "144", n, rec, p0, p1, p2, o, os, shift, \
                                D2D_XPULP_LO_OPERAND(lo), hi);                            \
     } while (0)
+/* three output rows: rows J..J+2 of the 5 input rows' pair words, stores of pairs 0 and 1 with
+ * steps SA and SB; LOADA/B/C as in D2D_XPULP_C1X8_HALF */
+#define D2D_XPULP_C1X12_ROW(dot, sdot, clamp, J0, J1, J2, LOADA, LOADB, LOADC, SA, SB)    \
+    ".insn r 0x57, 1, " dot ", %[sa], %[x0" J0 "], %[wa]\n\t"                             \
+    ".insn r 0x57, 1, " dot ", %[sb], %[x1" J0 "], %[wa]\n\t"                             \
+    LOADA                                                                                \
+    ".insn r 0x57, 1, " sdot ", %[sa], %[x0" J1 "], %[wb]\n\t"                            \
+    ".insn r 0x57, 1, " sdot ", %[sb], %[x1" J1 "], %[wb]\n\t"                            \
+    LOADB                                                                                \
+    ".insn r 0x57, 1, " sdot ", %[sa], %[x0" J2 "], %[wc]\n\t"                            \
+    ".insn r 0x57, 1, " sdot ", %[sb], %[x1" J2 "], %[wc]\n\t"                            \
+    LOADC                                                                                \
+    D2D_XPULP_C1_REQUANT2(clamp)                                                         \
+    D2D_XPULP_C1_SB("sa", SA) D2D_XPULP_C1_SB("sb", SB)
+/* window row I's 2 pair words (columns 0..3, 2..5 from its pointer pI) */
+#define D2D_XPULP_C1_WORDS2(I)                                                           \
+    "lw %[x0" I "], 0(%[p" I "])\n\t"                                                    \
+    "lw %[x1" I "], 2(%[p" I "])\n\t"
+#define D2D_XPULP_C1X12_ASM(dot, sdot, clamp, body, N_, REC_, P0_, P1_, P2_, P3_, P4_, O_, OS_, RS_, SH_, LO_, HI_) \
+    do {                                                                                 \
+        uint32_t wa_, wb_, wc_, k_, l_, x00_, x01_, x02_, x03_, x04_, x10_, x11_, x12_, x13_, x14_; \
+        int32_t sa_, sb_;                                                                \
+        const int32_t s2_ = 2 * (OS_), sr_ = (RS_) - 2 * (OS_), su_ = -2 * (RS_) - (OS_); \
+        const int32_t sn_ = 1 - 2 * (RS_) - 3 * (OS_);                                   \
+        __asm__(D2D_XPULP_C1_WORDS2("0") D2D_XPULP_C1_WORDS2("1") D2D_XPULP_C1_WORDS2("2") \
+                D2D_XPULP_C1_WORDS2("3") D2D_XPULP_C1_WORDS2("4")                          \
+                : [x00] "=&r"(x00_), [x01] "=&r"(x01_), [x02] "=&r"(x02_), [x03] "=&r"(x03_), \
+                  [x04] "=&r"(x04_), [x10] "=&r"(x10_), [x11] "=&r"(x11_), [x12] "=&r"(x12_), \
+                  [x13] "=&r"(x13_), [x14] "=&r"(x14_)                                   \
+                : [p0] "r"(P0_), [p1] "r"(P1_), [p2] "r"(P2_), [p3] "r"(P3_), [p4] "r"(P4_),   \
+                  "m"(*(const uint8_t(*)[6])(P0_)), "m"(*(const uint8_t(*)[6])(P1_)),          \
+                  "m"(*(const uint8_t(*)[6])(P2_)), "m"(*(const uint8_t(*)[6])(P3_)),          \
+                  "m"(*(const uint8_t(*)[6])(P4_)));                                       \
+        __asm__ volatile(".option push\n\t.option norvc\n\t"                             \
+                         ".insn i 0x7b, 4, x0, %[cnt], " body "\n\t"                     \
+                         D2D_XPULP_C1_LD("wa") D2D_XPULP_C1_LD("wb") D2D_XPULP_C1_LD("wc") \
+                         D2D_XPULP_C1_LD("k") D2D_XPULP_C1_LD("l")                       \
+                         D2D_XPULP_C1X12_ROW(dot, sdot, clamp, "0", "1", "2", "", "", "", "s2", "sr") \
+                         D2D_XPULP_C1X12_ROW(dot, sdot, clamp, "1", "2", "3", "", "", "", "s2", "sr") \
+                         D2D_XPULP_C1X12_ROW(dot, sdot, clamp, "2", "3", "4", D2D_XPULP_C1_LD("wa"), \
+                                             D2D_XPULP_C1_LD("wb"), D2D_XPULP_C1_LD("wc"), "s2", "su") \
+                         D2D_XPULP_C1X12_ROW(dot, sdot, clamp, "0", "1", "2", "", "", "", "s2", "sr") \
+                         D2D_XPULP_C1X12_ROW(dot, sdot, clamp, "1", "2", "3", "", "", "", "s2", "sr") \
+                         D2D_XPULP_C1X12_ROW(dot, sdot, clamp, "2", "3", "4", "", "", "", "s2", "sn") \
+                         ".option pop"                                                   \
+                         : [rec] "+r"(REC_), [o] "+r"(O_), [wa] "=&r"(wa_), [wb] "=&r"(wb_), \
+                           [wc] "=&r"(wc_), [k] "=&r"(k_), [l] "=&r"(l_), [sa] "=&r"(sa_), \
+                           [sb] "=&r"(sb_)                                               \
+                         : [cnt] "r"(N_), [x00] "r"(x00_), [x01] "r"(x01_), [x02] "r"(x02_),  \
+                           [x03] "r"(x03_), [x04] "r"(x04_), [x10] "r"(x10_), [x11] "r"(x11_), \
+                           [x12] "r"(x12_), [x13] "r"(x13_), [x14] "r"(x14_), [s2] "r"(s2_),  \
+                           [sr] "r"(sr_), [su] "r"(su_), [sn] "r"(sn_), [sh] "r"(SH_),       \
+                           [hi] "r"(HI_) LO_                                             \
+                         : "memory");                                                    \
+    } while (0)
+/* lp.setup uimm = 2 x the body's instruction count: 184 (92) with p.clipu, 208 (104) with p.max + p.min */
+#define D2D_HWLOOP_C1X12(n, sgn, lo0, rec, p0, p1, p2, p3, p4, o, os, rs, shift, lo, hi) \
+    do {                                                                                 \
+        if (sgn && lo0)                                                                  \
+            D2D_XPULP_C1X12_ASM("0x4c", "0x5c", D2D_XPULP_C1_CLIPU, "184", n, rec, p0, p1, p2, p3, p4, o, os, rs, shift, , hi); \
+        else if (sgn)                                                                    \
+            D2D_XPULP_C1X12_ASM("0x4c", "0x5c", D2D_XPULP_C1_MAXMIN, "208", n, rec, p0, p1, p2, p3, p4, o, os, rs, shift, \
+                                D2D_XPULP_LO_OPERAND(lo), hi);                           \
+        else if (lo0)                                                                    \
+            D2D_XPULP_C1X12_ASM("0x44", "0x54", D2D_XPULP_C1_CLIPU, "184", n, rec, p0, p1, p2, p3, p4, o, os, rs, shift, , hi); \
+        else                                                                             \
+            D2D_XPULP_C1X12_ASM("0x44", "0x54", D2D_XPULP_C1_MAXMIN, "208", n, rec, p0, p1, p2, p3, p4, o, os, rs, shift, \
+                                D2D_XPULP_LO_OPERAND(lo), hi);                           \
+    } while (0)
 #define D2D_XPULP_C1X2_ASM(dot, sdot, clamp, body, N_, REC_, XA_, XB_, O0_, O1_, SH_, LO_, HI_) \
     do {                                                                                 \
         uint32_t wa_, wb_, wc_, k_, l_;                                                  \
@@ -571,6 +640,23 @@ D2D_XPULP_INLINE uint8_t d2d_c1_requant_(int32_t acc, int32_t kappa, int32_t lam
                 (o)[2 * t_ * (os)] = D2D_C1_PIXEL_(sgn, lo0, r_, 0, x_, shift, lo, hi);      \
                 (o)[(2 * t_ + 1) * (os)] = D2D_C1_PIXEL_(sgn, lo0, r_, 5, x_, shift, lo, hi); \
             }                                                                            \
+            (rec) += D2D_C1_RECORD_WORDS;                                                \
+            (o)++;                                                                       \
+        }                                                                                \
+    } while (0)
+#define D2D_HWLOOP_C1X12(n, sgn, lo0, rec, p0, p1, p2, p3, p4, o, os, rs, shift, lo, hi) \
+    do {                                                                                 \
+        for (int32_t it_ = 0; it_ < (int32_t)(n); it_++) {                               \
+            const uint32_t *r_ = (const uint32_t *)(const void *)(rec);                  \
+            const uint8_t *const p_[5] = {(p0), (p1), (p2), (p3), (p4)};                 \
+            for (int32_t j_ = 0; j_ < 3; j_++)                                           \
+                for (int32_t t_ = 0; t_ < 2; t_++) {                                     \
+                    const uint32_t x_[3] = {d2d_lw_unaligned(p_[j_] + 2 * t_),            \
+                                            d2d_lw_unaligned(p_[j_ + 1] + 2 * t_),        \
+                                            d2d_lw_unaligned(p_[j_ + 2] + 2 * t_)};       \
+                    (o)[j_ * (rs) + 2 * t_ * (os)] = D2D_C1_PIXEL_(sgn, lo0, r_, 0, x_, shift, lo, hi); \
+                    (o)[j_ * (rs) + (2 * t_ + 1) * (os)] = D2D_C1_PIXEL_(sgn, lo0, r_, 5, x_, shift, lo, hi); \
+                }                                                                        \
             (rec) += D2D_C1_RECORD_WORDS;                                                \
             (o)++;                                                                       \
         }                                                                                \

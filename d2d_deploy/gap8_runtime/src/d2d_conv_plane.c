@@ -178,18 +178,15 @@ D2D_INLINE void c1_border(const d2d_tile_geom_t *g, const uint8_t *in, const int
 #ifdef D2D_USE_XPULP
 #define D2D_C1_CHUNK 16 /* output channels whose records one pass keeps (512 B of stack) */
 
-/* The records (d2d_xpulp.h, D2D_C1_RECORD_WORDS words each) of output channels [c0, c0 + nc):
- * weight rows i with inside[i] == 0 (window rows in the padding) are zero words. A channel's 9
- * weight bytes are read as 3 words at bytes 0, 3 and 5 of them (all inside its 9 bytes). */
-D2D_NOINLINE void c1_records(uint32_t *rec, const int8_t *w, const d2d_requant_t *rq, int32_t c0, int32_t nc,
-                             const int inside[3])
+/* The records (d2d_xpulp.h, D2D_C1_RECORD_WORDS words each) of output channels [c0, c0 + nc).
+ * A channel's 9 weight bytes are read as 3 words at bytes 0, 3 and 5 of them (all inside its
+ * 9 bytes). */
+D2D_NOINLINE void c1_records(uint32_t *rec, const int8_t *w, const d2d_requant_t *rq, int32_t c0, int32_t nc)
 {
-    const uint32_t m0 = inside[0] ? 0xffffffu : 0u, m1 = inside[1] ? 0xffffffu : 0u;
-    const uint32_t m2 = inside[2] ? 0xffffffu : 0u;
     const int8_t *t = w + c0 * 9;
     for (int32_t c = 0; c < nc; c++, rec += D2D_C1_RECORD_WORDS, t += 9) {
-        const uint32_t r0 = d2d_lw_unaligned(t) & m0, r1 = d2d_lw_unaligned(t + 3) & m1;
-        const uint32_t r2 = (d2d_lw_unaligned(t + 5) >> 8) & m2;
+        const uint32_t r0 = d2d_lw_unaligned(t) & 0xffffffu, r1 = d2d_lw_unaligned(t + 3) & 0xffffffu;
+        const uint32_t r2 = d2d_lw_unaligned(t + 5) >> 8;
         rec[0] = r0;
         rec[1] = r1;
         rec[2] = r2;
@@ -201,11 +198,13 @@ D2D_NOINLINE void c1_records(uint32_t *rec, const int8_t *w, const d2d_requant_t
     }
 }
 
-/* A window row's word for the pair of windows starting at column q of `row` (in_w >= 4 bytes):
- * lane j is row[q + j], or 0 where q + j is outside [0, in_w) (the padding). Read at the
- * nearest column a in [0, in_w - 4] and moved by the lanes between. */
+/* A window row's word for the pair of windows starting at column q of `row` (in_w >= 4 bytes;
+ * NULL: a row in the padding): lane j is row[q + j], or 0 where q + j is outside [0, in_w)
+ * (the padding). Read at the nearest column a in [0, in_w - 4] and moved by the lanes between. */
 D2D_INLINE uint32_t c1_word(const uint8_t *row, int32_t q, int32_t in_w)
 {
+    if (row == NULL)
+        return 0u;
     const int32_t a = q < 0 ? 0 : q > in_w - 4 ? in_w - 4 : q, s = q - a;
     const uint32_t v = d2d_lw_unaligned(row + a);
     if (s == 0)
@@ -215,77 +214,114 @@ D2D_INLINE uint32_t c1_word(const uint8_t *row, int32_t q, int32_t in_w)
     return s < 0 ? v << (-8 * s) : v >> (8 * s);
 }
 
-/* Window columns q..q+11 of the 3 rows as 3 words each (c1_word), for a pass that leaves the
- * row (a call: inlined, its column arithmetic turns into induction variables of the pass loop). */
-D2D_NOINLINE void c1_edge_words(const uint8_t *const rows[3], int32_t q, int32_t in_w, uint32_t edge[3][3])
+/* The words of n_rows window rows (NULL: in the padding) for a pass at column q: row i's pass
+ * pointer p[i] = rows[i] + q when the pass's columns q..q+4n-3 are in the row, else into
+ * edge[i * n .. i * n + n - 1], its columns q..q+4n-1 as c1_word words (a call: inlined, its
+ * column arithmetic turns into induction variables of the pass loop); a padding row's is
+ * `zeros` (at least 4n - 2 zero bytes), whose words are 0. */
+D2D_NOINLINE void c1_pass_rows(const uint8_t *const *rows, int32_t n_rows, int32_t n, int32_t q, int32_t in_w,
+                               const uint8_t *zeros, uint32_t *edge, const uint8_t **p)
 {
-    for (int32_t i = 0; i < 3; i++)
-        for (int32_t j = 0; j < 3; j++)
-            edge[i][j] = c1_word(rows[i], q + 4 * j, in_w);
+    const int inside = q >= 0 && q + 4 * n - 2 <= in_w;
+    for (int32_t i = 0; i < n_rows; i++) {
+        if (rows[i] == NULL) {
+            p[i] = zeros;
+        } else if (inside) {
+            p[i] = rows[i] + q;
+        } else {
+            for (int32_t j = 0; j < n; j++)
+                edge[i * n + j] = c1_word(rows[i], q + 4 * j, in_w);
+            p[i] = (const uint8_t *)&edge[i * n];
+        }
+    }
+}
+
+/* The pairs of output row o_row (window rows rows[0..2], NULL in the padding) from pixel ow on,
+ * one at a time (D2D_HWLOOP_C1X2); a last odd pixel as a pair whose second word is the first
+ * moved up a lane. */
+D2D_INLINE void c1_row_pairs(const d2d_tile_geom_t *g, const uint8_t *const *rows, const uint32_t *rec, int32_t nc,
+                             int32_t ow, int32_t shift, int32_t lo, int32_t hi, uint8_t *o_row, int sgn, int lo0)
+{
+    const int32_t in_w = g->in_w, out_w = g->out_w, out_c = g->out_c, pl = g->pad_left;
+    for (; ow < out_w; ow += 2) {
+        uint32_t xa[3], xb[3];
+        const int pair = ow + 1 < out_w;
+        for (int32_t i = 0; i < 3; i++) {
+            xa[i] = c1_word(rows[i], ow - pl, in_w);
+            xb[i] = pair ? xa[i] : xa[i] << 8;
+        }
+        const uint32_t *rp = rec;
+        uint8_t *o0 = o_row + ow * out_c, *o1 = o0 + (pair ? out_c : 0);
+        D2D_HWLOOP_C1X2(nc, sgn, lo0, rp, xa, xb, o0, o1, shift, lo, hi);
+    }
 }
 
 /* Xpulp path of the single-input-channel 3x3 stride-1 conv on output rows [oh_begin, oh_end)
- * (in_w >= 4), per chunk of D2D_C1_CHUNK output channels whose records are built once (again
- * only where the window rows in the padding change: the top and bottom rows; a padding row's
- * pointer is any real row, its records zero). Output pixels go in pairs (d2d_xpulp.h): 8 pixels
- * a pass through D2D_HWLOOP_C1X8, whose 12 words serve every channel of the chunk; the pixels
- * left after the last full pass through D2D_HWLOOP_C1X2, a last odd pixel as a pair whose
- * second word is the first moved up a lane. A pair's words cover window columns q..q+3; where
- * they leave the row (the border columns) they are read at the nearest in-row column and moved
- * (c1_word), so padding columns are never read and meet zero lanes, and every column takes the
- * same loop. */
+ * (in_w >= 4), per chunk of D2D_C1_CHUNK output channels whose records are built once. Output
+ * pixels go in pairs (d2d_xpulp.h). Three output rows at a time (their 5 input rows) take 4
+ * pixels a pass through D2D_HWLOOP_C1X12; the last one or two rows of the range 8 pixels a pass
+ * through D2D_HWLOOP_C1X8; each pass's words serve every channel of the chunk. The pixels left
+ * after the last full pass go pair by pair (c1_row_pairs). A pair's words cover window columns
+ * q..q+3; where they leave the row (the border columns) they are read at the nearest in-row
+ * column and moved (c1_word), so padding columns are never read and meet zero lanes; rows in
+ * the padding read a zero buffer: every pixel takes the same loops. */
 D2D_INLINE void c1_rows_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
                               uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn, int lo0)
 {
     const int32_t in_h = g->in_h, in_w = g->in_w, out_w = g->out_w, out_c = g->out_c, pl = g->pad_left;
-    const int32_t shift = rq->shift, lo = rq->lo, hi = rq->hi;
+    const int32_t shift = rq->shift, lo = rq->lo, hi = rq->hi, ors = out_w * out_c;
+    const uint32_t zeros[3] = {0u, 0u, 0u};
     uint32_t rec[D2D_C1_RECORD_WORDS * D2D_C1_CHUNK];
     for (int32_t c0 = 0; c0 < out_c; c0 += D2D_C1_CHUNK) {
         const int32_t nc = out_c - c0 < D2D_C1_CHUNK ? out_c - c0 : D2D_C1_CHUNK;
-        int built = -1; /* the inside[] pattern rec holds, as 3 bits */
-        for (int32_t oh = oh_begin; oh < oh_end; oh++) {
-            const int32_t r = oh - g->pad_top;
-            const uint8_t *rows[3];
-            int inside[3], pattern = 0;
-            for (int32_t i = 0; i < 3; i++) {
-                inside[i] = r + i >= 0 && r + i < in_h;
-                rows[i] = in + (inside[i] ? r + i : 0) * in_w;
-                pattern |= inside[i] << i;
+        c1_records(rec, w, rq, c0, nc);
+        for (int32_t oh = oh_begin; oh < oh_end;) {
+            const int32_t r = oh - g->pad_top, group = oh + 3 <= oh_end;
+            const uint8_t *rows[5];
+            int real = 1; /* every input row of the group (or row) is in the tile */
+            for (int32_t i = 0; i < 5; i++) {
+                rows[i] = r + i >= 0 && r + i < in_h ? in + (r + i) * in_w : NULL;
+                real &= rows[i] != NULL || i >= (group ? 5 : 3);
             }
-            if (pattern != built) {
-                c1_records(rec, w, rq, c0, nc, inside);
-                built = pattern;
-            }
-            uint8_t *o_row = out + oh * out_w * out_c + c0;
+            uint8_t *o_row = out + oh * ors + c0;
             int32_t ow = 0;
-            for (; ow + 8 <= out_w; ow += 8) {
-                const int32_t q = ow - pl;
-                const uint8_t *p0, *p1, *p2;
-                uint32_t edge[3][3];
-                if (q >= 0 && q <= in_w - 10) {
-                    p0 = rows[0] + q;
-                    p1 = rows[1] + q;
-                    p2 = rows[2] + q;
-                } else { /* the pass's columns q..q+9 leave the row */
-                    c1_edge_words(rows, q, in_w, edge);
-                    p0 = (const uint8_t *)edge[0];
-                    p1 = (const uint8_t *)edge[1];
-                    p2 = (const uint8_t *)edge[2];
+            if (group) {
+                for (; ow + 4 <= out_w; ow += 4) {
+                    const uint8_t *p0, *p1, *p2, *p3, *p4;
+                    uint32_t edge[5 * 2];
+                    const int32_t q = ow - pl;
+                    if (real && q >= 0 && q + 6 <= in_w) {
+                        p0 = rows[0] + q; p1 = rows[1] + q; p2 = rows[2] + q; p3 = rows[3] + q; p4 = rows[4] + q;
+                    } else {
+                        const uint8_t *p[5];
+                        c1_pass_rows(rows, 5, 2, q, in_w, (const uint8_t *)zeros, edge, p);
+                        p0 = p[0]; p1 = p[1]; p2 = p[2]; p3 = p[3]; p4 = p[4];
+                    }
+                    const uint32_t *rp = rec;
+                    uint8_t *o = o_row + ow * out_c;
+                    D2D_HWLOOP_C1X12(nc, sgn, lo0, rp, p0, p1, p2, p3, p4, o, out_c, ors, shift, lo, hi);
                 }
-                const uint32_t *rp = rec;
-                uint8_t *o = o_row + ow * out_c;
-                D2D_HWLOOP_C1X8(nc, sgn, lo0, rp, p0, p1, p2, o, out_c, shift, lo, hi);
-            }
-            for (; ow < out_w; ow += 2) {
-                uint32_t xa[3], xb[3];
-                const int pair = ow + 1 < out_w;
-                for (int32_t i = 0; i < 3; i++) { /* a last single pixel: its window moved up a lane */
-                    xa[i] = c1_word(rows[i], ow - pl, in_w);
-                    xb[i] = pair ? xa[i] : xa[i] << 8;
+                for (int32_t j = 0; j < 3; j++)
+                    c1_row_pairs(g, rows + j, rec, nc, ow, shift, lo, hi, o_row + j * ors, sgn, lo0);
+                oh += 3;
+            } else {
+                for (; ow + 8 <= out_w; ow += 8) {
+                    const uint8_t *p0, *p1, *p2;
+                    uint32_t edge[3 * 3];
+                    const int32_t q = ow - pl;
+                    if (real && q >= 0 && q + 10 <= in_w) {
+                        p0 = rows[0] + q; p1 = rows[1] + q; p2 = rows[2] + q;
+                    } else {
+                        const uint8_t *p[3];
+                        c1_pass_rows(rows, 3, 3, q, in_w, (const uint8_t *)zeros, edge, p);
+                        p0 = p[0]; p1 = p[1]; p2 = p[2];
+                    }
+                    const uint32_t *rp = rec;
+                    uint8_t *o = o_row + ow * out_c;
+                    D2D_HWLOOP_C1X8(nc, sgn, lo0, rp, p0, p1, p2, o, out_c, shift, lo, hi);
                 }
-                const uint32_t *rp = rec;
-                uint8_t *o0 = o_row + ow * out_c, *o1 = o0 + (pair ? out_c : 0);
-                D2D_HWLOOP_C1X2(nc, sgn, lo0, rp, xa, xb, o0, o1, shift, lo, hi);
+                c1_row_pairs(g, rows, rec, nc, ow, shift, lo, hi, o_row, sgn, lo0);
+                oh++;
             }
         }
     }
