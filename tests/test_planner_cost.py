@@ -45,6 +45,12 @@ def test_pinned_single_channel_layer1_tile():
     # on one core: 2 x (1 x (20 x 64 + 2 x 30) + 3 x (20 x 22 + 2 x 40) + 2 x 160) = 6,440,
     # + 20 x 30 = 7,040 (no contention on one core) + 300 = 7,340.
     assert cost.tile_compute_cycles(g, 2, 13, 20, 1) == pytest.approx(7_340)
+    # three rows go together, 4 pixels a pass: 3 x 13 pixels, 20 channels, one core: 3 passes
+    # x (20 x 92 + 2 x 26) + 3 rows x 1 pair x (20 x 22 + 2 x 40) + 2 x 160 = 7,556, + 600 + 300
+    assert cost.tile_compute_cycles(g, 3, 13, 20, 1) == pytest.approx(8_456)
+    # the FCNN's planned tile, 24x80x8 on 8 cores: 3 rows per core = one group of 20 passes:
+    # 20 x (8 x 92 + 26) + 160 + 8 x 30 = 15,640; x 1.10 + 300 = 17,504
+    assert cost.tile_compute_cycles(g, 24, 80, 8, 8) == pytest.approx(17_504)
 
 
 def test_double_buffered_layer_time():

@@ -21,11 +21,13 @@ that instruction counts miss. The kernel model:
   segments and are costed as interior pixels.
 - Single-input-channel 3x3 stride-1 conv (FCNN layer 1): output rows split over cores; pixels
   in pairs, one (unaligned) word per window row serving both against the packed weight rows
-  and their copies moved up a lane; 8 pixels a pass through a hardware loop over the channels,
-  C1_PASS cycles per channel (8 loads, 24 sdotp, 8 requantizations) + C1_PASS_OVH per pass
-  and chunk of C1_CHUNK channels (its 12 row words, pointers); the pairs after the last full
-  pass C1_PAIR per channel + C1_PAIR_OVH; C1_ROW_OVH per row and chunk (setup, the words of
-  passes that leave the row), C1_RECORD per channel and tile (its record).
+  and their copies moved up a lane; passes through a hardware loop over the channels. A core's
+  rows go three at a time (5 input rows), 4 pixels a pass: C1_GROUP_PASS cycles per channel
+  (8 loads, 36 sdotp, 12 requantizations) + C1_GROUP_PASS_OVH per pass and chunk of C1_CHUNK
+  channels (its 10 row words, pointers); its last one or two rows alone, 8 pixels a pass:
+  C1_PASS per channel (8 loads, 24 sdotp, 8 requantizations) + C1_PASS_OVH. The pairs after
+  a row's last full pass C1_PAIR per channel + C1_PAIR_OVH; C1_ROW_OVH per row group or single
+  row and chunk (setup, the words of passes that leave the row), C1_RECORD per channel and tile.
   Depthwise 3x3 stride-1: a sliding 3x3 window with the 9 weights in registers, PLANE_ELEM
   cycles per output element (+ PLANE_ROW_OVH per channel row); other depthwise shapes DW_MAC
   cycles per MAC + REQUANT.
@@ -69,11 +71,13 @@ PIXEL_OVH = 32  # per output pixel: a third of a block's pixel walk (3 pixels ta
 CONV_REQUANT = 4  # general conv: mul, p.addN (add + shift), p.clipu, store
 REQUANT = 5  # other kernels: mul, add, shift, clamp, store
 C1_CHUNK = 16  # D2D_C1_CHUNK in gap8_runtime/src/d2d_conv_plane.c: output channels per record set
-C1_PASS = 64  # single-input-channel 3x3, per channel of an 8-pixel pass: 8 loads + 24 sdotp + 8 x (mul, p.addN, p.clipu, p.sb)
-C1_PASS_OVH = 30  # per pass: its 12 row words (unaligned loads), pointers, loop
+C1_GROUP_PASS = 92  # single-input-channel 3x3, per channel of a 3-row x 4-pixel pass: 8 loads + 36 sdotp + 12 x (mul, p.addN, p.clipu, p.sb)
+C1_GROUP_PASS_OVH = 26  # per such pass: its 10 row words (unaligned loads), pointers, loop
+C1_PASS = 64  # per channel of a 1-row x 8-pixel pass: 8 loads + 24 sdotp + 8 x (mul, p.addN, p.clipu, p.sb)
+C1_PASS_OVH = 30  # per such pass: its 12 row words, pointers, loop
 C1_PAIR = 22  # per channel of a pair after the last full pass: 8 loads + 6 sdotp + 2 x 4
 C1_PAIR_OVH = 40  # per such pair: its 3 row words moved into the row
-C1_ROW_OVH = 160  # per row: setup, the 9 words of a pass that leaves the row
+C1_ROW_OVH = 160  # per row group or single row: setup, the words of a pass that leaves the row
 C1_RECORD = 30  # per channel and tile: its record (3 packed weight rows, their moved copies, kappa, lambda)
 PLANE_ELEM = 18  # depthwise sliding 3x3 window: 3 loads + 9 mac + requant + pointer bumps
 PLANE_ROW_OVH = 40  # per channel row: 9 weights x kappa, row pointers
@@ -117,15 +121,27 @@ def _conv_tile(geom: LayerGeometry, th, tw, tc, cores):
     return _ceil_div(items, cores) * _conv_block_group(geom) + _ceil_div(th * tw, cores) * PIXEL_OVH
 
 
+def _c1_rows(rows, tw, tc):
+    """Cycles of the single-input-channel kernel's rows on one core: rows // 3 groups of 3, the
+    rest alone (see module docstring)."""
+    chunks = _ceil_div(tc, C1_CHUNK)
+
+    def pairs(n):
+        return _ceil_div(n, 2) * (tc * C1_PAIR + chunks * C1_PAIR_OVH)
+
+    group = ((tw // 4) * (tc * C1_GROUP_PASS + chunks * C1_GROUP_PASS_OVH) + 3 * pairs(tw % 4)
+             + chunks * C1_ROW_OVH)
+    single = (tw // 8) * (tc * C1_PASS + chunks * C1_PASS_OVH) + pairs(tw % 8) + chunks * C1_ROW_OVH
+    return (rows // 3) * group + (rows % 3) * single
+
+
 def tile_compute_cycles(geom: LayerGeometry, th, tw, tc, cores: int):
     """Cycles of one tile's kernel call on the slowest core (interior path), incl. TILE_OVH."""
     kh, kw = geom.kernel
     rows = _ceil_div(th, cores)
     pixels = _ceil_div(th * tw, cores)
     if geom.op == "conv" and uses_plane(geom):
-        passes, pairs, chunks = tw // 8, _ceil_div(tw % 8, 2), _ceil_div(tc, C1_CHUNK)
-        work = (rows * (passes * (tc * C1_PASS + chunks * C1_PASS_OVH) + pairs * (tc * C1_PAIR + chunks * C1_PAIR_OVH)
-                        + chunks * C1_ROW_OVH) + tc * C1_RECORD)
+        work = _c1_rows(rows, tw, tc) + tc * C1_RECORD
     elif geom.op == "dwconv" and uses_plane(geom):
         work = rows * tc * (tw * PLANE_ELEM + PLANE_ROW_OVH)
     elif geom.op == "conv":
