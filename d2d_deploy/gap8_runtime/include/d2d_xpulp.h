@@ -29,8 +29,9 @@
  *                           3 muls first, so no p.addN waits on the mul just before it)
  *  D2D_HWLOOP_CONV4X3(...)  two nested lp.setup loops: a 4-channel x 3-pixel block of the
  *                           general conv over all window rows (see below)
- *  D2D_HWLOOP_C1X8(...)     lp.setup loop over output channels, each 8 outputs of a 3x3
- *                           single-input-channel window, requantized and stored (conv1's loop)
+ *  D2D_HWLOOP_C1X12(...)    lp.setup loop over output channels, each 3 rows x 4 pixels of a
+ *                           3x3 single-input-channel window, requantized and stored (conv1's loop)
+ *  D2D_HWLOOP_C1X8(...)     the same for 1 row x 8 pixels (rows left over by the groups of 3)
  *  D2D_HWLOOP_C1X2(...)     the same for 2 pixels (conv1's row tails)
  */
 #ifndef D2D_XPULP_H
@@ -394,15 +395,24 @@ D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
  *     clamp((kappa * acc + lambda) >> shift, lo, hi),
  * and stored as bytes; lo0: lo is 0 (one p.clipu instead of p.max + p.min).
  *
- * D2D_HWLOOP_C1X8(n, sgn, lo0, rec, x, o, os, shift, lo, hi): n >= 1 iterations, one per output
- * channel, of 4 pairs = 8 consecutive pixels; x[t][i]: pair t's word of window row i; the
- * outputs of pixel p at o + p * os (os: the output pixel stride, bytes); rec advanced by one
- * record and o by 1 byte per iteration. On Debian GCC: one hardware loop of 8 p.lw (the 5 words
- * first, the 3 moved rows into the registers of the first 3 once the even pixels are done with
- * them), 24 dot products (pv.dotusp.b / pv.dotsp.b start each sum: no zeroing), 8 mul, 8 p.addN
+ * D2D_HWLOOP_C1X8(n, sgn, lo0, rec, p0, p1, p2, o, os, shift, lo, hi): n >= 1 iterations, one
+ * per output channel, of 4 pairs = 8 consecutive pixels; pI: window row I's pointer at the
+ * first pair's column, pair t's word of row I is the (unaligned) word at pI + 2t (read before
+ * the loop); the outputs of pixel p at o + p * os (os: the output pixel stride, bytes); rec
+ * advanced by one record and o by 1 byte per iteration. On Debian GCC: 12 lw, then one
+ * hardware loop of 8 p.lw (the 5 words first, the 3 moved rows into the registers of the first
+ * 3 once the even pixels are done with them), 24 dot products (pv.dotusp.b / pv.dotsp.b start each sum: no zeroing), 8 mul, 8 p.addN
  * (add + arithmetic shift by a register), the clamps and 8 p.sb with register post-increment
  * (pixels 0, 2, 4, 6, 1, 3, 5, 7: steps 2 os, 2 os, 2 os, -5 os, 2 os, 2 os, 2 os, 1 - 7 os).
  * No load is used by the instruction after it.
+ *
+ * D2D_HWLOOP_C1X12(n, sgn, lo0, rec, p0, p1, p2, p3, p4, o, os, rs, shift, lo, hi): the same for
+ * 3 output rows x 2 pairs (4 pixels) on 5 input rows, pI pointing at input row I's first pair's
+ * window column (its 2 words at pI and pI + 2, read before the loop): output row j (0..2) takes
+ * window rows j..j+2; pixel p of row j at o + j * rs + p * os (rs: the output row stride,
+ * bytes). On Debian GCC: 10 lw, then one hardware loop of 8 p.lw, 36 dot products, 12 requants
+ * and 12 p.sb (steps 2 os, rs - 2 os, ..., -2 rs - os between the halves, 1 - 2 rs - 3 os at
+ * the end): 92 instructions per channel for 12 outputs.
  *
  * D2D_HWLOOP_C1X2(n, sgn, lo0, rec, xa, xb, o0, o1, shift, lo, hi): one pair, with its two
  * pixels' words given apart: the first pixel sum_i dot(xa[i], w_i) at o0, the second

@@ -1,10 +1,12 @@
 /* d2d_conv_plane.c -- 3x3 stride-1 convolutions of one input channel per output channel:
  * the single-input-channel conv (ir.py conv with in_c == 1, e.g. FCNN layer 1) and the
- * depthwise conv (ir.py dwconv). Both slide along output rows with the 9 weights of the
- * channel, pre-multiplied by kappa, in registers and three partial sums in flight, so each
- * input column is loaded once per channel. Rows in the padding get zero weights; columns whose
- * window touches the padding, and other kernel shapes, take bounds-checked scalar paths
- * (single-input-channel: the general conv of d2d_conv.c).
+ * depthwise conv (ir.py dwconv). The portable path of both slides along output rows with the 9
+ * weights of the channel, pre-multiplied by kappa, in registers and three partial sums in
+ * flight, so each input column is loaded once per channel. Rows in the padding get zero
+ * weights; columns whose window touches the padding, and other kernel shapes, take
+ * bounds-checked scalar paths (single-input-channel: the general conv of d2d_conv.c). With
+ * D2D_USE_XPULP the single-input-channel 3x3 stride-1 conv runs c1_rows_xpulp instead (pixel
+ * pairs, window-row words against packed weight rows, hardware loops over the channels).
  */
 #include "d2d_kernels_internal.h"
 
