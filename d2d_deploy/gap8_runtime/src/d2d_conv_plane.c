@@ -241,7 +241,7 @@ D2D_NOINLINE void c1_pass_rows(const uint8_t *const *rows, int32_t n_rows, int32
 /* The pairs of output row o_row (window rows rows[0..2], NULL in the padding) from pixel ow on,
  * one at a time (D2D_HWLOOP_C1X2); a last odd pixel as a pair whose second word is the first
  * moved up a lane. */
-D2D_INLINE void c1_row_pairs(const d2d_tile_geom_t *g, const uint8_t *const *rows, const uint32_t *rec, int32_t nc,
+D2D_NOINLINE void c1_row_pairs(const d2d_tile_geom_t *g, const uint8_t *const *rows, const uint32_t *rec, int32_t nc,
                              int32_t ow, int32_t shift, int32_t lo, int32_t hi, uint8_t *o_row, int sgn, int lo0)
 {
     const int32_t in_w = g->in_w, out_w = g->out_w, out_c = g->out_c, pl = g->pad_left;
@@ -303,7 +303,7 @@ D2D_INLINE void c1_rows_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const
                     uint8_t *o = o_row + ow * out_c;
                     D2D_HWLOOP_C1X12(nc, sgn, lo0, rp, p0, p1, p2, p3, p4, o, out_c, ors, shift, lo, hi);
                 }
-                for (int32_t j = 0; j < 3; j++)
+                for (int32_t j = 0; j < 3 && ow < out_w; j++)
                     c1_row_pairs(g, rows + j, rec, nc, ow, shift, lo, hi, o_row + j * ors, sgn, lo0);
                 oh += 3;
             } else {
@@ -322,7 +322,8 @@ D2D_INLINE void c1_rows_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const
                     uint8_t *o = o_row + ow * out_c;
                     D2D_HWLOOP_C1X8(nc, sgn, lo0, rp, p0, p1, p2, o, out_c, shift, lo, hi);
                 }
-                c1_row_pairs(g, rows, rec, nc, ow, shift, lo, hi, o_row, sgn, lo0);
+                if (ow < out_w)
+                    c1_row_pairs(g, rows, rec, nc, ow, shift, lo, hi, o_row, sgn, lo0);
                 oh++;
             }
         }
