@@ -341,9 +341,11 @@ D2D_NOINLINE void c1_rows_s8(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out
 /* The single-input-channel conv, 3x3 stride 1, on rows [oh_begin, oh_end) with Xpulp: by
  * c1_rows_* when the tile is at least 4 columns wide, else per pixel and channel, scalar. */
 static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
-                          uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn)
+                          uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn, int kick)
 {
     const int32_t out_w = g->out_w, out_c = g->out_c;
+    if (kick) /* start the tile's transfers (d2d_dma_kick; after the first row measured no faster) */
+        d2d_dma_kick();
     if (g->in_w >= 4) {
         (sgn ? (rq->lo == 0 ? c1_rows_s8_lo0 : c1_rows_s8) : (rq->lo == 0 ? c1_rows_u8_lo0 : c1_rows_u8))(
             g, in, w, rq, out, oh_begin, oh_end);
@@ -368,10 +370,12 @@ D2D_INLINE void conv_c1(const d2d_tile_geom_t *g, const uint8_t *in, const int8_
     }
     d2d_split(g->out_h, core_id, n_cores, &oh_begin, &oh_end);
 #ifdef D2D_USE_XPULP
-    conv_c1_xpulp(g, in, w, rq, out, oh_begin, oh_end, sgn);
+    conv_c1_xpulp(g, in, w, rq, out, oh_begin, oh_end, sgn, core_id == 0);
 #else
     const int32_t out_w = g->out_w, out_c = g->out_c;
     int32_t ow_lo, ow_hi;
+    if (core_id == 0) /* start the tile's transfers (d2d_dma_kick) */
+        d2d_dma_kick();
     const d2d_plane_fn fn = sgn ? (rq->lo == 0 ? plane_c1_s8_lo0 : plane_c1_s8)
                                 : (rq->lo == 0 ? plane_c1_u8_lo0 : plane_c1_u8);
     d2d_interior_cols_3x3(g, &ow_lo, &ow_hi);
@@ -432,6 +436,8 @@ D2D_INLINE void dwconv(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t
         return;
     }
     d2d_interior_cols_3x3(g, &ow_lo, &ow_hi);
+    if (core_id == 0) /* start the tile's transfers (d2d_dma_kick) */
+        d2d_dma_kick();
     for (int32_t c = 0; c < C; c++) {
         for (int32_t oh = oh_begin; oh < oh_end; oh++) {
             uint8_t *o = out + oh * out_w * C;
