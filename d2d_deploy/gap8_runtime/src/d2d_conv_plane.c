@@ -268,7 +268,7 @@ D2D_NOINLINE void c1_row_pairs(const d2d_tile_geom_t *g, const uint8_t *const *r
  * column and moved (c1_word), so padding columns are never read and meet zero lanes; rows in
  * the padding read a zero buffer: every pixel takes the same loops. */
 D2D_INLINE void c1_rows_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
-                              uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn, int lo0)
+                              uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn, int lo0, int kick)
 {
     const int32_t in_h = g->in_h, in_w = g->in_w, out_w = g->out_w, out_c = g->out_c, pl = g->pad_left;
     const int32_t shift = rq->shift, lo = rq->lo, hi = rq->hi, ors = out_w * out_c;
@@ -302,6 +302,12 @@ D2D_INLINE void c1_rows_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const
                     const uint32_t *rp = rec;
                     uint8_t *o = o_row + ow * out_c;
                     D2D_HWLOOP_C1X12(nc, sgn, lo0, rp, p0, p1, p2, p3, p4, o, out_c, ors, shift, lo, hi);
+                    if (kick) { /* the loop's code is in the icache now: start the tile's transfers
+                                 * (GVSoC gap8_revc, FCNN conv1: 382,576 cycles kicked at the kernel's
+                                 * start, 282,170 here) */
+                        d2d_dma_kick();
+                        kick = 0;
+                    }
                 }
                 for (int32_t j = 0; j < 3 && ow < out_w; j++)
                     c1_row_pairs(g, rows + j, rec, nc, ow, shift, lo, hi, o_row + j * ors, sgn, lo0);
@@ -321,6 +327,10 @@ D2D_INLINE void c1_rows_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const
                     const uint32_t *rp = rec;
                     uint8_t *o = o_row + ow * out_c;
                     D2D_HWLOOP_C1X8(nc, sgn, lo0, rp, p0, p1, p2, o, out_c, shift, lo, hi);
+                    if (kick) {
+                        d2d_dma_kick();
+                        kick = 0;
+                    }
                 }
                 if (ow < out_w)
                     c1_row_pairs(g, rows, rec, nc, ow, shift, lo, hi, o_row, sgn, lo0);
@@ -328,15 +338,17 @@ D2D_INLINE void c1_rows_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const
             }
         }
     }
+    if (kick) /* no full pass ran */
+        d2d_dma_kick();
 }
 
 #define D2D_C1_ROWS_ARGS                                                                \
     const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq, uint8_t *out, \
-        int32_t oh_begin, int32_t oh_end
-D2D_NOINLINE void c1_rows_u8_lo0(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out, oh_begin, oh_end, 0, 1); }
-D2D_NOINLINE void c1_rows_u8(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out, oh_begin, oh_end, 0, 0); }
-D2D_NOINLINE void c1_rows_s8_lo0(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out, oh_begin, oh_end, 1, 1); }
-D2D_NOINLINE void c1_rows_s8(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out, oh_begin, oh_end, 1, 0); }
+        int32_t oh_begin, int32_t oh_end, int kick
+D2D_NOINLINE void c1_rows_u8_lo0(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out, oh_begin, oh_end, 0, 1, kick); }
+D2D_NOINLINE void c1_rows_u8(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out, oh_begin, oh_end, 0, 0, kick); }
+D2D_NOINLINE void c1_rows_s8_lo0(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out, oh_begin, oh_end, 1, 1, kick); }
+D2D_NOINLINE void c1_rows_s8(D2D_C1_ROWS_ARGS) { c1_rows_xpulp(g, in, w, rq, out, oh_begin, oh_end, 1, 0, kick); }
 
 /* The single-input-channel conv, 3x3 stride 1, on rows [oh_begin, oh_end) with Xpulp: by
  * c1_rows_* when the tile is at least 4 columns wide, else per pixel and channel, scalar. */
@@ -344,13 +356,13 @@ static void conv_c1_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int
                           uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn, int kick)
 {
     const int32_t out_w = g->out_w, out_c = g->out_c;
-    if (kick) /* start the tile's transfers (d2d_dma_kick; after the first row measured no faster) */
-        d2d_dma_kick();
-    if (g->in_w >= 4) {
+    if (g->in_w >= 4) { /* kicks the tile's transfers (d2d_dma_kick) after its first pass */
         (sgn ? (rq->lo == 0 ? c1_rows_s8_lo0 : c1_rows_s8) : (rq->lo == 0 ? c1_rows_u8_lo0 : c1_rows_u8))(
-            g, in, w, rq, out, oh_begin, oh_end);
+            g, in, w, rq, out, oh_begin, oh_end, kick);
         return;
     }
+    if (kick) /* start the tile's transfers (d2d_dma_kick) */
+        d2d_dma_kick();
     for (int32_t oh = oh_begin; oh < oh_end; oh++)
         for (int32_t c = 0; c < out_c; c++)
             c1_border(g, in, w, rq, out + oh * out_w * out_c, oh, c, 0, 0, sgn);
