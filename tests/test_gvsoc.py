@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 import random_graphs as testing
+from d2d_deploy import kernel_select
 from d2d_deploy.codegen.layer_sources import layer_sources
 from d2d_deploy.verify import gvsoc as verify_gvsoc
 from d2d_deploy.errors import BuildError
@@ -128,6 +129,23 @@ def test_gvsoc_2d_dma_with_an_l2_stride_over_15_bits(workdir):
     assert len(src.tiles) > 1 and all(t.xin.count > 1 and 32767 < t.xin.stride <= 65535 for t in src.tiles)
     project = make_project(workdir / "wide_rows", graph, overrides)
     report, _ = run(project, graph, frames(graph, 2, seed=11))
+    assert_exact(report)
+
+
+def test_gvsoc_single_channel_conv_variants(workdir):
+    """conv1's Xpulp loops in their other variants (the FCNN runs uint8 in, [0, hi] out): uint8
+    in with a signed clamp, int8 in with a signed clamp, int8 in with [0, 200] and 20 channels
+    (two record chunks); 45 columns (row tails, a last odd pixel), 8 KiB tiles (passes that
+    leave the row), 8 cores (3-row groups and rows alone)."""
+    b = testing.GraphBuilder("c1_variants", (19, 45, 1), 21)
+    signed = b.conv("c1_u8_s8out", b.input, 1, dtype="int8", relu=False)
+    signed = b.conv("c1_s8_s8out", signed, 1, dtype="int8", relu=False)
+    graph = b.build([b.conv("c1_s8_u8out", signed, 20, hi=200)], {"input_scale": 1.0 / 255.0,
+                                                                   "source": "tests/test_gvsoc.py"})
+    assert [kernel_select.kernel_function(layer.op, tuple(layer.kernel), 1, [graph.tensor(layer.inputs[0]).dtype])
+            for layer in graph.layers] == ["d2d_conv2d_c1_u8_s8", "d2d_conv2d_c1_s8_s8", "d2d_conv2d_c1_s8_s8"]
+    project = make_project(workdir / "c1_variants", graph, {"l1": L1_8K, "cores": 8})
+    report, _ = run(project, graph, frames(graph, 2, seed=13))
     assert_exact(report)
 
 
