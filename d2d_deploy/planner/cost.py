@@ -46,7 +46,7 @@ that instruction counts miss. The kernel model:
   cycles; the first load and last store are exposed); single-buffered: c + d.
 - The peak is cores x 4 int8 MAC per cycle (one sdotp per core per cycle) = 32 MAC/cycle.
 With these figures a 3x3 conv 16 -> 32 channels (34x34, unpadded) runs at ~15 MAC/cycle on 8
-cores, FCNN layer 1 (one input channel) at ~6 MAC/cycle, the 3-channel head at ~4.
+cores, FCNN layer 1 (one input channel) at ~7.7 MAC/cycle, the 3-channel head at ~4.
 The calibration multiplies a conv layer's compute by its path's scale (plane / simd / scalar,
 conv_path()), adds a fitted cost per tile and replaces LAYER_OVH by a fitted cost per layer;
 pool, add, linear and decode stay uncalibrated (not in the fitting set).
