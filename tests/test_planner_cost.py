@@ -38,19 +38,19 @@ def test_pinned_fcnn_conv5_full_layer_tile():
 def test_pinned_single_channel_layer1_tile():
     # conv1: 3x3 s1, 1 -> 8: the single-input-channel kernel, rows over cores: 8 rows / 8 = 1 row
     # per core of 160 pixels = 20 passes of 8, no pair left, one chunk of records: 20 x (8 x 64
-    # + 30) + 160 = 11,000, + 8 records x 30 = 11,240; x 1.10 + 300 = 12,664.
+    # + 40) + 160 = 11,200, + 8 records x 30 = 11,440; x 1.10 + 300 = 12,884.
     g = geom_of(fcnn_graph(), "conv1")
-    assert cost.tile_compute_cycles(g, 8, 160, 8, 8) == pytest.approx(12_664)
+    assert cost.tile_compute_cycles(g, 8, 160, 8, 8) == pytest.approx(12_884)
     # 13 pixels (1 pass + 3 pairs, the last a single pixel), 20 channels (2 record chunks), 2 rows
-    # on one core: 2 x (1 x (20 x 64 + 2 x 30) + 3 x (20 x 22 + 2 x 40) + 2 x 160) = 6,440,
-    # + 20 x 30 = 7,040 (no contention on one core) + 300 = 7,340.
-    assert cost.tile_compute_cycles(g, 2, 13, 20, 1) == pytest.approx(7_340)
+    # on one core: 2 x (1 x (20 x 64 + 2 x 40) + 3 x (20 x 22 + 2 x 40) + 2 x 160) = 6,480,
+    # + 20 x 30 = 7,080 (no contention on one core) + 300 = 7,380.
+    assert cost.tile_compute_cycles(g, 2, 13, 20, 1) == pytest.approx(7_380)
     # three rows go together, 4 pixels a pass: 3 x 13 pixels, 20 channels, one core: 3 passes
-    # x (20 x 92 + 2 x 26) + 3 rows x 1 pair x (20 x 22 + 2 x 40) + 2 x 160 = 7,556, + 600 + 300
-    assert cost.tile_compute_cycles(g, 3, 13, 20, 1) == pytest.approx(8_456)
+    # x (20 x 92 + 2 x 38) + 3 rows x 1 pair x (20 x 22 + 2 x 40) + 2 x 160 = 7,628, + 600 + 300
+    assert cost.tile_compute_cycles(g, 3, 13, 20, 1) == pytest.approx(8_528)
     # the FCNN's planned tile, 24x80x8 on 8 cores: 3 rows per core = one group of 20 passes:
-    # 20 x (8 x 92 + 26) + 160 + 8 x 30 = 15,640; x 1.10 + 300 = 17,504
-    assert cost.tile_compute_cycles(g, 24, 80, 8, 8) == pytest.approx(17_504)
+    # 20 x (8 x 92 + 38) + 160 + 8 x 30 = 15,880; x 1.10 + 300 = 17,768
+    assert cost.tile_compute_cycles(g, 24, 80, 8, 8) == pytest.approx(17_768)
 
 
 def test_double_buffered_layer_time():

@@ -242,7 +242,7 @@ D2D_NOINLINE void c1_pass_rows(const uint8_t *const *rows, int32_t n_rows, int32
  * one at a time (D2D_HWLOOP_C1X2); a last odd pixel as a pair whose second word is the first
  * moved up a lane. */
 D2D_NOINLINE void c1_row_pairs(const d2d_tile_geom_t *g, const uint8_t *const *rows, const uint32_t *rec, int32_t nc,
-                             int32_t ow, int32_t shift, int32_t lo, int32_t hi, uint8_t *o_row, int sgn, int lo0)
+                               int32_t ow, int32_t shift, int32_t lo, int32_t hi, uint8_t *o_row, int sgn, int lo0)
 {
     const int32_t in_w = g->in_w, out_w = g->out_w, out_c = g->out_c, pl = g->pad_left;
     for (; ow < out_w; ow += 2) {
@@ -266,7 +266,8 @@ D2D_NOINLINE void c1_row_pairs(const d2d_tile_geom_t *g, const uint8_t *const *r
  * after the last full pass go pair by pair (c1_row_pairs). A pair's words cover window columns
  * q..q+3; where they leave the row (the border columns) they are read at the nearest in-row
  * column and moved (c1_word), so padding columns are never read and meet zero lanes; rows in
- * the padding read a zero buffer: every pixel takes the same loops. */
+ * the padding read a zero buffer: every pixel takes the same loops. kick: start the tile's
+ * transfers (d2d_dma_kick) after the first pass, once the loops' code is in the icache. */
 D2D_INLINE void c1_rows_xpulp(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
                               uint8_t *out, int32_t oh_begin, int32_t oh_end, int sgn, int lo0, int kick)
 {
