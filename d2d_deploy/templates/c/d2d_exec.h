@@ -65,6 +65,9 @@ typedef struct d2d_layer {
     uint8_t n_cores;          /* cores to fork for the compute */
     uint8_t n_inputs;         /* 2 for add */
     uint8_t in_tensor[2], out_tensor;
+    uint16_t l1_scratch;      /* L1 offset of the kernel's work memory (decode's per-core sums) in
+                                 the layer's block, after the slots (< 64 KiB: L1; it fills the
+                                 padding before l1, so sizeof(d2d_layer_t) is unchanged) */
     d2d_l1_layout_t l1;
     const int8_t *weight;     /* [Cout][w_row] (decode: NULL) */
     uint32_t w_row;           /* bytes of one output channel's weights */
@@ -86,6 +89,7 @@ typedef struct d2d_call {
     const int8_t *w;
     const uint8_t *lut;
     void *y;
+    void *scratch; /* the kernel's L1 work memory (decode: the per-core sums), 4-byte aligned */
 } d2d_call_t;
 
 /* Retired instructions (rv32) / cycles (GAP8) of one layer in the last run. */
