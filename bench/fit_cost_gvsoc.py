@@ -3,7 +3,7 @@
 Runs a fitting set of graphs (FCNN-shaped at other sizes/widths, and tests/random_graphs.py
 kinds) on GVSoC through `verify --backend gvsoc`'s code path, and fits, over their conv
 layers, measured cycles = a[path] * kernel-model compute cycles + b * tiles + c, one scale per
-kernel path (planner/cost.py conv_path: plane, simd, scalar), by least squares on
+kernel path (planner/cost.py conv_path: plane, simd, scalar), by least squares (no coefficient below 0) on
 the relative error (each row divided by its measurement, so small layers count as much as big
 ones). The DMA the planner's estimate leaves exposed (its first load and last store per layer,
 or DMA-bound tiles) is taken off the measurement first, so the fitted compute plus that DMA is
@@ -89,6 +89,18 @@ def write_fit(coef, n_fit: int) -> Path:
     return path
 
 
+def fit_nonnegative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Least squares with every coefficient >= 0 (a negative cycle count is no cost: the target
+    file refuses one): a coefficient that comes out negative is fixed at 0 and the rest refitted."""
+    free = np.ones(a.shape[1], dtype=bool)
+    while True:
+        coef = np.zeros(a.shape[1])
+        coef[free], *_ = np.linalg.lstsq(a[:, free], b, rcond=None)
+        if (coef >= 0).all():
+            return coef
+        free &= coef > 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the fit and the per-layer rows as JSON")
@@ -103,7 +115,7 @@ def main() -> int:
     x = np.array([features(r) for r in fit_rows])
     y = np.array([r["measured_cycles"] - r["dma_exposed_cycles"] for r in fit_rows])
     measured = np.array([r["measured_cycles"] for r in fit_rows])
-    coef, *_ = np.linalg.lstsq(x / measured[:, None], y / measured, rcond=None)
+    coef = fit_nonnegative(x / measured[:, None], y / measured)
     print(f"fitted on {len(fit_rows)} conv layers of: {', '.join(n for n, _ in FIT)}")
     scales = " / ".join(f"{p} {a:.3f}" for p, a in zip(cost.CONV_PATHS, coef))
     print(f"GVSoC gap8_revc cycles = [{scales}] x kernel-model compute cycles (by conv path) + "
