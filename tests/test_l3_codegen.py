@@ -170,8 +170,9 @@ def _slot_clash(plan):
     """(first, second): two streamed layers of one slot, the second's copy issued after the first
     ran (the first not layer 0, so the host rung can name the layer a failure stops in)."""
     streamed = [(i, lp) for i, lp in enumerate(plan.layers) if lp.params_home == "l3"]
-    return next((a, b) for (a, la), (b, lb) in zip(streamed, streamed[1:])
-                if a > 0 and la.params_slot == lb.params_slot and lb.params_issue_before > a)
+    users = {slot: [(i, lp) for i, lp in streamed if lp.params_slot == slot] for slot in {lp.params_slot for _, lp in streamed}}
+    return next((a, b) for slot_users in users.values() for (a, la), (b, lb) in zip(slot_users, slot_users[1:])
+                if a > 0 and lb.params_issue_before > a)
 
 
 def _verify_host(onnx: Path, project: Path) -> subprocess.CompletedProcess:

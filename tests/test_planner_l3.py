@@ -147,7 +147,8 @@ def test_l3_copy_estimate_hand_timeline():
       a0 b0 c1: b exposed (issued before 6), c issued before 0 -> copy_b
       a0 b1 c0: c issued after a ran (before 6): copy_c - compute(6)
       a0 b1 c1: c issued before 7 -> copy_c
-    all four fit L2 (each frees >= a's 37,376 B); the planner must take the least exposed."""
+    all four fit L2 (each frees >= a's 37,376 B); the planner must take the least exposed, which
+    is a0 b0 c1 or a0 b1 c0 (the others cost more than one of them whatever the estimates)."""
     graph = frontnet_graph()
     plan = plan_network(graph, load_target("gap8", {}))
     base = plan_network(graph, load_target("gap8", {"l2": "1MiB"}))  # no L3: the compute estimates
@@ -158,14 +159,17 @@ def test_l3_copy_estimate_hand_timeline():
     options = {"000": copy[b.name] + copy[c.name], "001": copy[b.name],
                "010": copy[c.name] - base.layers[6].est["cycles"], "011": copy[c.name]}
     best = min(options, key=options.get)
-    assert best == "001"
+    assert best in ("001", "010")
     slots = "".join(str(lp.params_slot ^ a.params_slot) for lp in (a, b, c))
     assert slots == best
-    assert [(lp.params_issue_before) for lp in (a, b, c)] == [0, 6, 0]
-    assert b.l3_est["exposed_cycles"] == round(options[best]) and not b.l3_est["hidden"]
-    assert b.est["cycles"] == base.layers[6].est["cycles"] + round(options[best])
-    for lp in (a, c):
-        assert lp.l3_est["hidden"] and lp.l3_est["exposed_cycles"] == 0
+    # 001: b shares a's slot and waits for a (issued before 6); 010: c does (issued before 6)
+    exposed, issue = (b, [0, 6, 0]) if best == "001" else (c, [0, 0, 6])
+    assert [(lp.params_issue_before) for lp in (a, b, c)] == issue
+    assert exposed.l3_est["exposed_cycles"] == round(options[best]) and not exposed.l3_est["hidden"]
+    assert exposed.est["cycles"] == base.layers[plan.layers.index(exposed)].est["cycles"] + round(options[best])
+    for lp in (a, b, c):
+        if lp is not exposed:
+            assert lp.l3_est["hidden"] and lp.l3_est["exposed_cycles"] == 0
     for lp in (a, b, c):
         assert lp.l3_est["l3_cycles"] == round(copy[lp.name]) and lp.l3_est["l3_bytes"] == lp.params_bytes
     assert plan.est["cycles_per_frame"] == base.est["cycles_per_frame"] + round(options[best])
