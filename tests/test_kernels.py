@@ -356,7 +356,7 @@ def check(cases: list[Case], results) -> None:
             failures.append(f"{c.name} ({c.kernel}, {c.n_cores} cores): {len(diff)} of {len(want)} bytes differ, "
                             f"first at {diff[0]}: got {got[diff[0]]} expected {want[diff[0]]}")
         elif bad:
-            failures.append(f"{c.name}: {bad} output bytes written by no core or by several")
+            failures.append(f"{c.name}: {bad} output bytes written by no core or by several with different values")
     assert not failures, "\n".join(failures)
 
 

@@ -27,15 +27,12 @@ def test_pinned_fcnn_conv2_full_layer_tile():
     assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(240_980)
     # on one core: no contention, all 3,200 items and 1,600 blocks
     assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(3200 * 533 + 1600 * 28 + 300)
-    # a row of 42 pixels: 9 blocks of 4 and two 3-pixel blocks (each 3 x (2 + 114) + 48 + 56 =
-    # 452, its call 3 x 32): 10 rows x 11 blocks x 2 groups = 220 items / 8 = 28 x (9 x 533 +
-    # 2 x 452) / 11; 110 blocks / 8 = 14 x (9 x 28 + 2 x 96) / 11; x 1.10 + 300
-    assert cost.tile_compute_cycles(g, 10, 42, 8, 8) == pytest.approx(
-        1.10 * (28 * (9 * 533 + 2 * 452) / 11 + 14 * (9 * 28 + 2 * 96) / 11) + 300)
-    # 41 pixels: 8 blocks of 4 and three of 3; 5 pixels: one of 4 and one of 3 for the last one
-    assert cost.tile_compute_cycles(g, 10, 41, 8, 8) == pytest.approx(
-        1.10 * (28 * (8 * 533 + 3 * 452) / 11 + 14 * (8 * 28 + 3 * 96) / 11) + 300)
-    assert cost.tile_compute_cycles(g, 8, 5, 8, 8) == pytest.approx(1.10 * (4 * (533 + 452) / 2 + 2 * (28 + 96) / 2) + 300)
+    # a row of 42 pixels: 10 blocks of 4 and one more on its last 4 pixels (overlapping the
+    # 10th): 10 rows x 11 blocks x 2 groups = 220 items / 8 = 28 x 533; 110 blocks / 8 = 14 x 28;
+    # x 1.10 + 300. 41 pixels: the same 11 blocks a row; 5 pixels: 2 blocks a row.
+    assert cost.tile_compute_cycles(g, 10, 42, 8, 8) == pytest.approx(1.10 * (28 * 533 + 14 * 28) + 300)
+    assert cost.tile_compute_cycles(g, 10, 41, 8, 8) == pytest.approx(1.10 * (28 * 533 + 14 * 28) + 300)
+    assert cost.tile_compute_cycles(g, 8, 5, 8, 8) == pytest.approx(1.10 * (4 * 533 + 2 * 28) + 300)
 
 
 def test_pinned_fcnn_conv5_full_layer_tile():

@@ -9,15 +9,15 @@ gap8_revc measurements of a fitting set of layers): stalls, cache misses and the
 that instruction counts miss. The kernel model:
 - General and pointwise conv, "simd" path (Cin % 4 == 0, C_out % 4 == 0, tile rows of 4+
   pixels): each output row in blocks of 4 pixels x 4 output channels (the d2d_conv4x4 asm
-  routine), ending in 3-pixel blocks (below) that make up the width (tw % 4 = 3, 2, 1: 1, 2,
-  3 of them; a row too short ends in one 3-pixel block with a repeated pixel); (block, channel group)
+  routine); a width that is not a multiple of 4 ends in one more block on the row's last 4
+  pixels, overlapping the one before (ceil(tw / 4) blocks a row); (block, channel group)
   items dealt out to the cores in equal runs. Per 4 bytes of a window row: 8 loads + 16 sdotp
   = STEP_SIMD4 cycles for 64 MAC; per block and group FIRST_ROW_OVH4 (first row's loop, the
   outer loop's setup), SEGMENT_OVH4 per further window row, per output CONV4_REQUANT (mul,
   p.addN, clip), per pixel CONV4_STORE (two packs and one word store of 4 channels),
   GROUP4_OVH (kappa/lambda loads, pointer reloads and stores, the loop); BLOCK4_OVH per block
   (moving on to the next block, a share of the per-row call and its register saves).
-- Other general and pointwise convs (and the 3-pixel tail blocks above): interior pixels in
+- Other general and pointwise convs: interior pixels in
   blocks of CONV_BLOCK_PIXELS (3) output pixels x 4 output channels, the
   (block, channel group) work items dealt out to the cores in equal runs. Per 4 bytes of a
   window row (kw*Cin contiguous in HWC): one iteration of a hardware loop of 12 sdotp (4 int8
@@ -146,9 +146,9 @@ def _conv4x4_block_group(geom: LayerGeometry) -> int:
 
 def _conv_tile(geom: LayerGeometry, th, tw, tc, cores):
     """The slowest core's share: equal runs of (block, 4-channel group) items. On the simd path
-    with C_out % 4 == 0: 4-pixel blocks along each row ending in 3-pixel ones. Otherwise 3-pixel
-    blocks; with C_in % 4 == 0 a last group of 3 channels runs 4 pixels a block (3 channels x 4
-    pixels: the same loads and dot products as a 4 x 3 block), so its items cost 3/4 of a block."""
+    with C_out % 4 == 0: ceil(tw / 4) 4-pixel blocks a row. Otherwise 3-pixel blocks; with
+    C_in % 4 == 0 a last group of 3 channels runs 4 pixels a block (3 channels x 4 pixels: the
+    same loads and dot products as a 4 x 3 block), so its items cost 3/4 of a block."""
     groups = _ceil_div(tc, 4)
     blocks = _ceil_div(th * tw, CONV_BLOCK_PIXELS)
     block = _conv_block_group(geom)
@@ -156,14 +156,9 @@ def _conv_tile(geom: LayerGeometry, th, tw, tc, cores):
     if geom.in_shape[2] % 4 != 0:
         return work + _ceil_div(th * tw, cores) * PIXEL_OVH
     blocks3 = work - (tc % 4 == 3) * (_ceil_div(blocks, cores) * block // 4) + _ceil_div(th * tw, cores) * PIXEL_OVH
-    r4 = tw % 4  # the row ends in 4 - r4 three-pixel blocks if it is wide enough, else in one
-    tail = np.where(r4 == 0, 0, np.where(3 * (4 - r4) <= tw, 4 - r4, 1))
-    full = (tw - np.where(tail > 1, 3 * tail, r4)) // 4
-    per_row = np.maximum(full + tail, 1)  # tw >= 1; the max only keeps tw = 0 lanes finite
-    items4 = th * per_row * groups
-    item_cost = (full * _conv4x4_block_group(geom) + tail * block) / per_row
-    block_cost = (full * BLOCK4_OVH + tail * CONV_BLOCK_PIXELS * PIXEL_OVH) / per_row
-    blocks4 = _ceil_div(items4, cores) * item_cost + _ceil_div(th * per_row, cores) * block_cost
+    per_row = _ceil_div(tw, 4)
+    blocks4 = (_ceil_div(th * per_row * groups, cores) * _conv4x4_block_group(geom)
+               + _ceil_div(th * per_row, cores) * BLOCK4_OVH)
     return np.where((tw >= 4) & (tc % 4 == 0), blocks4, blocks3)
 
 

@@ -5,7 +5,9 @@
  *              the barrier a core running ahead sees an old value);
  *              2D DMA both ways against a CPU copy, with an L2 stride of 40 and of 40,000 B
  *              (over mchan's 15-bit stride field: pushed row by row); 40 outstanding 1D jobs (more than mchan's
- *              16 counters, each kicked: the oldest complete early) each waited for once; counters move.
+ *              16 counters, each kicked: the oldest complete early) each waited for once; counters move;
+ *              d2d_dma_kick_when(0) (the kernels' rehearsal) starts nothing and leaves a transfer
+ *              in flight intact, d2d_dma_kick_when(1) starts the queued one.
  *              Prints "gvsoc runtime ok", exit 0; else names the failed check, exit 1.
  *   2 reissue  issues a job twice without its wait (the runtime stops with status 3)
  *   3 unissued waits on a job never issued (status 3)
@@ -109,6 +111,26 @@ static int test_ok(void)
         d2d_dma_wait(&many[k]);
     for (uint32_t k = 0; k < JOBS * 16; k++)
         CHECK(l2_many[k] == (uint8_t)(k / 16));
+    /* the rehearsal: one job in flight (kicked, not waited), one queued; 50 rehearsals and a
+     * wait long enough for any transfer must leave the queued one's L1 bytes untouched */
+    memset(l1 + 2048, 0x5a, 64);
+    memset(l1 + 3072, 0xa5, 64);
+    for (uint32_t k = 0; k < 64; k++)
+        l2_many[k] = (uint8_t)(k + 1u);
+    d2d_dma_l1_to_l2_async(&many[0], l2_many + 256, l1 + 3072, 64);
+    d2d_dma_kick();
+    d2d_dma_l2_to_l1_async(&many[1], l1 + 2048, l2_many, 64);
+    for (int k = 0; k < 50; k++)
+        d2d_dma_kick_when(0);
+    for (uint32_t t1 = d2d_perf_read(); d2d_perf_read() - t1 < 5000;)
+        ;
+    for (uint32_t k = 0; k < 64; k++)
+        CHECK(l1[2048 + k] == 0x5a);
+    d2d_dma_kick_when(1);
+    d2d_dma_wait(&many[1]);
+    d2d_dma_wait(&many[0]);
+    for (uint32_t k = 0; k < 64; k++)
+        CHECK(l1[2048 + k] == (uint8_t)(k + 1u) && l2_many[256 + k] == 0xa5);
     CHECK(d2d_gvsoc_dma_forced_waits() >= JOBS - 16);
     CHECK(d2d_perf_read() - t0 > 1000);
     d2d_l1_free(l1, 4096);

@@ -9,7 +9,9 @@
  * Every array lives in its own heap block of exactly its size, so ASan flags any read or write
  * outside it. Each kernel runs through d2d_team_fork (every core id in turn). For n_cores > 1 it
  * also runs each core id alone on outputs pre-filled with 0x00 and with 0xff, to count bytes
- * written by no core or by more than one (the kernels promise disjoint, complete outputs).
+ * written by no core, or by several that wrote different values (the kernels promise complete
+ * outputs; a byte two cores both write, as the 4x4 path's overlapping last block of a row
+ * does, must get the same value from each).
  * OUT receives, per case: int32 coverage violations, then the output bytes.
  */
 #include <stdint.h>
@@ -151,30 +153,45 @@ static void fork_entry(void *arg)
         run_kernel(c, d2d_core_id(), d2d_n_cores());
 }
 
-/* bytes written by no core or by several (each core alone, two fill patterns) */
+/* bytes written by no core, or by several with different values (each core alone, two fill
+ * patterns) */
 static int32_t coverage_violations(case_t *c)
 {
     uint8_t *count = (uint8_t *)calloc((size_t)c->n_out + 1, 1);
+    uint8_t *value = (uint8_t *)calloc((size_t)c->n_out + 1, 1);
     uint8_t *saved = c->out;
     int32_t bad = 0;
     c->out = (uint8_t *)malloc((size_t)c->n_out + 1);
     for (int core = 0; core < c->n_cores; core++) {
         uint8_t *changed = (uint8_t *)calloc((size_t)c->n_out + 1, 1);
+        uint8_t *wrote = (uint8_t *)calloc((size_t)c->n_out + 1, 1);
         for (int fill = 0; fill < 2; fill++) {
             memset(c->out, fill ? 0xff : 0x00, (size_t)c->n_out);
             c->only_core = core;
             d2d_team_fork(c->n_cores, fork_entry, c);
-            for (int32_t i = 0; i < c->n_out; i++)
-                changed[i] |= c->out[i] != (fill ? 0xff : 0x00);
+            for (int32_t i = 0; i < c->n_out; i++) {
+                if (c->out[i] != (fill ? 0xff : 0x00)) {
+                    changed[i] = 1;
+                    wrote[i] = c->out[i];
+                }
+            }
         }
-        for (int32_t i = 0; i < c->n_out; i++)
-            count[i] = (uint8_t)(count[i] + changed[i]);
+        for (int32_t i = 0; i < c->n_out; i++) {
+            if (!changed[i])
+                continue;
+            if (count[i] > 0 && value[i] != wrote[i])
+                bad++; /* two cores, two values */
+            value[i] = wrote[i];
+            count[i] = (uint8_t)(count[i] < 255 ? count[i] + 1 : 255);
+        }
         free(changed);
+        free(wrote);
     }
     for (int32_t i = 0; i < c->n_out; i++)
-        bad += count[i] != 1;
+        bad += count[i] == 0;
     free(c->out);
     free(count);
+    free(value);
     c->out = saved;
     c->only_core = -1;
     return bad;

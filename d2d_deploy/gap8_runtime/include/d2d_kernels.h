@@ -15,8 +15,10 @@
  *  - Input types are in the name, CMSIS-NN style: d2d_<kernel>_<input>_<weight>, with u8 =
  *    uint8_t activations and s8 = int8_t. Weights are always s8.
  *  - Work split: each kernel takes (core_id, n_cores), 0 <= core_id < n_cores. Cores write
- *    disjoint parts of the output and share nothing writable; there is no barrier inside a
- *    kernel (except decode, see there), so calling core ids one after the other (host
+ *    disjoint parts of the output, except that a byte may be written by two cores with the
+ *    same value (the Xpulp conv's overlapping last block of a row, d2d_conv.c), and share
+ *    nothing else writable; no core reads what another writes and there is no barrier inside
+ *    a kernel (except decode, see there), so calling core ids one after the other (host
  *    backend) or concurrently (GAP8) gives the same bytes. Every core must be called with the same
  *    arguments except core_id.
  *  - Alignment: kappa and lambda must be 4-byte aligned; activations and weights

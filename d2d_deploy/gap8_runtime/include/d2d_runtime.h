@@ -123,10 +123,16 @@ void d2d_dma_l1_to_l2_2d_async(d2d_dma_job_t *job, void *l2, const void *l1, uin
 void d2d_dma_wait(d2d_dma_job_t *job);
 /* Start every transfer the calling core (the cluster master) has issued and not started.
  * gvsoc: the *_async calls only queue their commands, and a conv kernel kicks them on core 0
- * once its own code is in the icache (the cluster's instruction refills and the DMA share one
- * path to L2); a wait on a queued job kicks first. host/rv32/pmsis start transfers at issue:
- * nothing to do. Either way a kick only moves the start earlier, never the data's use. */
+ * from a loop whose code is in the icache (the cluster's instruction refills and the DMA
+ * share one path to L2: a miss during a transfer waits for it); a wait on a queued job kicks
+ * first. host/rv32/pmsis start transfers at issue: nothing to do. Either way a kick only
+ * moves the start earlier, never the data's use.
+ * d2d_dma_kick_when(now): d2d_dma_kick() when now != 0; else nothing observable, but on gvsoc
+ * it runs the kick's instructions on a dummy port, so a kernel that calls it at every step
+ * of its loop (now = "the transfers should start here") kicks from code already in the
+ * icache. */
 void d2d_dma_kick(void);
+void d2d_dma_kick_when(int now);
 
 /* ---- L3 (HyperRAM) <-> L2 ------------------------------------------------------------
  * L3 is a memory of its own, addressed by byte offsets from 0 (the plan's L3 addresses). The

@@ -11,9 +11,10 @@
  * asm block of nested hardware loops (D2D_HWLOOP_CONV4X3 in d2d_xpulp.h), and an interior
  * with in_c and out_c multiples of 4 goes in 4-pixel blocks along each output row through one
  * assembly routine per block run, requantization and stores included (conv_interior_4x4,
- * D2D_CONV4X4_DEFINE). Core 0 starts the tile's transfers (d2d_dma_kick) after its first
- * interior block, when the block code is in the icache; at the end of its share on the 4x4
- * path (measured better there, conv_interior_4x4).
+ * D2D_CONV4X4_DEFINE). Each core does its border pixels first, then its interior; core 0
+ * starts the tile's transfers (d2d_dma_kick) from the interior, where the code is in the
+ * icache: after its first block on the 3-pixel path, a third into its share on the 4x4 path
+ * (conv_interior_4x4).
  */
 #include <string.h>
 
@@ -241,9 +242,8 @@ D2D_NOINLINE void tail3_u8(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 
 D2D_NOINLINE void tail3_s8_lo0(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 1, 1); }
 D2D_NOINLINE void tail3_s8(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 1, 0); }
 
-/* The interior's code in one section (D2D_CONV4X4_DEFINE's routines, groups_*, the 4x4
- * walk): contiguous, it takes each icache set once or twice, and the other cores' code and
- * the DMA kick's do not evict it between a tile's rows. */
+/* The interior's code in one section (D2D_CONV4X4_DEFINE's routines, groups_*): contiguous,
+ * it takes each icache set once or twice, so the cores' other code evicts less of it. */
 #if defined(__GNUC__) && defined(__riscv)
 #define D2D_CONV_HOT __attribute__((section(".text.d2d_conv_hot")))
 #else
@@ -265,39 +265,37 @@ D2D_CONV4X4_DEFINE(d2d_conv4x4_s8, 1, 0)
 
 /* The interior rectangle [oh_lo, oh_hi) x [ow_lo, ow_hi) (unclipped windows) in blocks of 4
  * pixels of one output row through the d2d_conv4x4_* functions (one call per run of blocks in
- * a row), ending in as many 3-pixel blocks of the 4x3 path (groups_*) as make the row's width
- * (cols % 4 = 3, 2, 1: 1, 2, 3 of them; a row too short for that ends in one 3-pixel block
- * with its last pixel repeated). The work items, (block, group of 4 output channels) in
+ * a row). A row whose width is not a multiple of 4 ends in one more block, on its last 4
+ * pixels: it overlaps the block before by 1..3 pixels, which get the same bytes twice (so no
+ * 3-pixel code runs in the interior). The work items, (block, group of 4 output channels) in
  * row-major block order, are dealt out to the cores in contiguous, equal (+-1) runs, as in
- * conv_general. Core 0 starts the tile's transfers only at the end of its share, border pixels
- * included (conv_general): on GVSoC gap8_revc the FCNN's conv2 took 434 k cycles so, 465 k
- * with the kick between interior and border, and on main 9449e57's runtime 453 k that way
- * against 468 k at the interior's start and 487 k after core 0's first block (bench_gvsoc.py,
- * 2 frames): the cores' L1 accesses stall while a transfer runs. Needs in_c and out_c
- * multiples of 4, word-aligned buffers
- * and rows of at least 4 pixels; returns 0 (nothing done) otherwise. */
-D2D_CONV_HOT static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
+ * conv_general. Core 0 starts the tile's transfers once a third of its items are done
+ * (d2d_dma_kick_when at every step, so the kick's code is in the icache): by then every
+ * core runs code that is in the icache, and two thirds of a share outlast the transfers
+ * (GVSoC gap8_revc, bench_gvsoc.py: the FCNN's conv2 took 394 k cycles so, against 398 k and
+ * 398 k with the kick after a half and after a quarter, 442 k with the old kick at the end of
+ * core 0's share). Needs in_c and out_c multiples of 4, word-aligned buffers and rows of at
+ * least 4 pixels; returns 0 (nothing done) otherwise. */
+static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
                              const d2d_requant_t *rq, uint8_t *out, int core_id, int n_cores, int sgn,
                              int32_t oh_lo, int32_t oh_hi, int32_t ow_lo, int32_t ow_hi)
 {
     const int32_t in_w = g->in_w, in_c = g->in_c, out_w = g->out_w, out_c = g->out_c;
     const int32_t kh = g->kh, kw = g->kw, cols = ow_hi - ow_lo, lo0 = rq->lo == 0;
-    const int32_t groups = out_c / 4, r4 = cols % 4, n3 = r4 == 0 ? 0 : 3 * (4 - r4) <= cols ? 4 - r4 : 1;
-    const int32_t full = (cols - (n3 > 1 ? 3 * n3 : r4)) / 4, per_row = full + n3;
-    const int32_t last3 = n3 > 1 ? 3 : r4; /* pixels of the row's last 3-pixel block */
+    const int32_t groups = out_c / 4, full = cols / 4, per_row = full + (cols % 4 != 0);
     const int32_t x_step = g->sw * in_c, x_row = g->sh * in_w * in_c, o_row = out_w * out_c;
-    int32_t i, i1, gi, j;
+    int32_t i, i1, gi, j, kick_at;
+    int kick_pending = core_id == 0;
     const uint8_t *xr;
     uint8_t *or_;
     d2d_conv4x4_t p;
-    d2d_block_consts_t bc;
     void (*fn)(d2d_conv4x4_t *);
-    void (*tail)(D2D_GROUPS_ARGS);
     if (cols < 4 || in_c % 4 != 0 || out_c % 4 != 0 || (((uintptr_t)in | (uintptr_t)out | (uintptr_t)w) & 3u) != 0)
         return 0;
     d2d_split((oh_hi - oh_lo) * per_row * groups, core_id, n_cores, &i, &i1);
     if (i1 <= i)
         return 1;
+    kick_at = i1 - (i1 - i) * 2 / 3; /* the item before which core 0 kicks */
     p.K = kh * kw * in_c;
     p.x_step = x_step;
     p.x_back = 4 - 3 * x_step;
@@ -320,10 +318,7 @@ D2D_CONV_HOT static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_
     p.w0 = w;
     p.kappa0 = rq->kappa;
     p.lambda0 = rq->lambda;
-    bc.K = p.K; bc.rows = kh; bc.words = p.words; bc.xj = p.x_jump;
-    bc.kappa = rq->kappa; bc.lambda = rq->lambda; bc.shift = rq->shift; bc.lo = rq->lo; bc.hi = rq->hi;
     fn = sgn ? (lo0 ? d2d_conv4x4_s8_lo0 : d2d_conv4x4_s8) : (lo0 ? d2d_conv4x4_u8_lo0 : d2d_conv4x4_u8);
-    tail = sgn ? (lo0 ? groups_s8_lo0 : groups_s8) : (lo0 ? groups_u8_lo0 : groups_u8);
     {
         const int32_t b = i / groups, r = b / per_row;
         gi = i % groups;
@@ -333,36 +328,42 @@ D2D_CONV_HOT static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_
     }
     while (i < i1) {
         const int32_t left = i1 - i, first = groups - gi < left ? groups - gi : left;
+        int32_t col, more = 0, rest = 0;
+        if (kick_pending) {
+            const int now = i >= kick_at;
+            d2d_dma_kick_when(now);
+            kick_pending = !now;
+        }
         if (j < full) {
             /* the first block's groups from gi, then whole blocks of this row, then a last
-             * block's first groups */
-            int32_t more = (left - first) / groups, rest;
+             * block's first groups; on core 0 not past kick_at before the kick */
+            more = (left - first) / groups;
             if (more > full - 1 - j)
                 more = full - 1 - j;
             rest = left - first - more * groups;
             if (rest > groups || j + more + 1 >= full)
                 rest = 0;
-            p.x = xr + j * p.x_next;
-            p.o = or_ + 4 * j * out_c + 4 * gi;
-            p.w = w + 4 * gi * p.K;
-            p.kappa = rq->kappa + 4 * gi;
-            p.lambda = rq->lambda + 4 * gi;
-            p.groups = first;
-            p.blocks = 1 + more + (rest > 0);
-            p.groups_last = rest > 0 ? rest : groups;
-            fn(&p);
-            i += first + more * groups + rest;
-            j += 1 + more + (rest > 0);
-            gi = 0;
+            if (kick_pending && i + first + more * groups + rest > kick_at) {
+                const int32_t upto = (kick_at - i - first) / groups;
+                more = upto < 0 ? 0 : upto < more ? upto : more;
+                rest = 0;
+            }
+            col = 4 * j;
         } else {
-            const int32_t col = 4 * full + 3 * (j - full), n = j == per_row - 1 ? last3 : 3;
-            const uint8_t *x0 = xr + col * x_step, *x1 = n > 1 ? x0 + x_step : x0, *x2 = n > 2 ? x1 + x_step : x1;
-            uint8_t *o0 = or_ + col * out_c, *o1 = n > 1 ? o0 + out_c : o0, *o2 = n > 2 ? o1 + out_c : o1;
-            tail(x0, x1, x2, o0, o1, o2, w, 4 * gi, 4 * (gi + first), &bc);
-            i += first;
-            j++;
-            gi = 0;
+            col = cols - 4; /* the row's overlapping last block */
         }
+        p.x = xr + col * x_step;
+        p.o = or_ + col * out_c + 4 * gi;
+        p.w = w + 4 * gi * p.K;
+        p.kappa = rq->kappa + 4 * gi;
+        p.lambda = rq->lambda + 4 * gi;
+        p.groups = first;
+        p.blocks = 1 + more + (rest > 0);
+        p.groups_last = rest > 0 ? rest : groups;
+        fn(&p);
+        i += first + more * groups + rest;
+        j += 1 + more + (rest > 0);
+        gi = 0;
         if (j == per_row) {
             j = 0;
             xr += x_row;
@@ -662,16 +663,59 @@ static void border_rect(d2d_border_t *b, const uint8_t *in, uint8_t *out, int32_
     }
 }
 
-/* This core's share of the work. The interior output pixels (windows inside the tile) form
- * a rectangle, walked row-major in blocks of 3 (only the very last block of the tile is
- * partial); its work items, (block, group of 4 output channels) in block-major order, are dealt
- * out to the cores in contiguous, equal (+-1) runs, so a layer of few pixels but many channels
- * still keeps every core busy. The border pixels are put in an order that keeps each window
- * class together -- the rows above the interior, the columns left of it (column by column),
- * the columns right of it, the rows below -- and shared as (pixel part, channel groups): with
- * at least as many channel groups as cores every core takes all border pixels for its own
- * groups, else the cores form groups x parts (parts = n_cores / groups) and each takes its
- * part's blocks of 3 for one group. */
+/* This core's border pixels (windows clipped by the padding) of the tile whose interior is
+ * [oh_lo, oh_hi) x [ow_lo, ow_hi), n_interior pixels. They are put in an order that keeps each
+ * window class together -- the rows above the interior, the columns left of it (column by
+ * column), the columns right of it, the rows below -- and shared as (pixel part, channel
+ * groups): with at least as many channel groups as cores every core takes all border pixels
+ * for its own groups, else the cores form groups x parts (parts = n_cores / groups) and each
+ * takes its part's blocks of 3 for one group. */
+static void conv_border(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w, const d2d_requant_t *rq,
+                        uint8_t *out, int core_id, int n_cores, int sgn, int32_t oh_lo, int32_t oh_hi,
+                        int32_t ow_lo, int32_t ow_hi, int32_t n_interior)
+{
+    const int32_t out_h = g->out_h, out_w = g->out_w, out_c = g->out_c, groups = (out_c + 3) / 4;
+    const int32_t n_border = out_h * out_w - n_interior, parts = groups >= n_cores ? 1 : n_cores / groups;
+    int32_t g0, g1, b0 = 0, b1 = 0, first, last, index = 0;
+    d2d_border_t b;
+    if (parts == 1) {
+        d2d_split(groups, core_id, n_cores, &g0, &g1);
+        b1 = (n_border + 2) / 3;
+    } else {
+        g0 = core_id / parts < groups ? core_id / parts : groups;
+        g1 = g0 < groups ? g0 + 1 : groups;
+        d2d_split((n_border + 2) / 3, core_id % parts, parts, &b0, &b1);
+    }
+    if (g1 <= g0 || b1 <= b0 || n_border == 0)
+        return;
+    first = 3 * b0;
+    last = 3 * b1 < n_border ? 3 * b1 : n_border;
+    b.g = g;
+    b.w = w;
+    b.rq = rq;
+    b.sgn = sgn;
+    b.c_lo = 4 * g0;
+    b.c_hi = 4 * g1 < out_c ? 4 * g1 : out_c;
+    for (int32_t s = 0; s < D2D_PENDING_SLOTS; s++)
+        b.slot[s].n = 0;
+    border_rect(&b, in, out, 0, oh_lo, 0, out_w, 0, &index, first, last);
+    border_rect(&b, in, out, oh_lo, oh_hi, 0, ow_lo, 1, &index, first, last);
+    border_rect(&b, in, out, oh_lo, oh_hi, ow_hi, out_w, 1, &index, first, last);
+    border_rect(&b, in, out, oh_hi, out_h, 0, out_w, 0, &index, first, last);
+    for (int32_t s = 0; s < D2D_PENDING_SLOTS; s++)
+        if (b.slot[s].n > 0)
+            flush_slot(&b, &b.slot[s]);
+}
+
+/* This core's share of the work: its border pixels first (conv_border), then the interior
+ * output pixels (windows inside the tile), a rectangle. On the Xpulp path with in_c and out_c
+ * multiples of 4 it goes in 4x4 blocks (conv_interior_4x4); else it is walked row-major in
+ * blocks of 3 (only the very last block of the tile is partial), its work items, (block, group
+ * of 4 output channels) in block-major order, dealt out to the cores in contiguous, equal
+ * (+-1) runs, so a layer of few pixels but many channels still keeps every core busy. The
+ * borders go first so that their cold code (2.9 KB) runs before the tile's transfers start
+ * (from the interior loop on core 0), not beside them; a core 0 that did not kick there kicks
+ * at the end. */
 static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
                          const d2d_requant_t *rq, uint8_t *out, int core_id, int n_cores, int sgn)
 {
@@ -687,6 +731,7 @@ static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8
     const int32_t oh_hi = oh_hi_raw < oh_lo ? oh_lo : oh_hi_raw < g->out_h ? oh_hi_raw : g->out_h;
     const int32_t ow_hi = ow_hi_raw < ow_lo ? ow_lo : ow_hi_raw < out_w ? ow_hi_raw : out_w;
     const int32_t cols = ow_hi - ow_lo, n_interior = (oh_hi - oh_lo) * cols;
+    conv_border(g, in, w, rq, out, core_id, n_cores, sgn, oh_lo, oh_hi, ow_lo, ow_hi, n_interior);
 #ifdef D2D_USE_XPULP
     const int interior_done = n_interior > 0 && conv_interior_4x4(g, in, w, rq, out, core_id, n_cores, sgn,
                                                                    oh_lo, oh_hi, ow_lo, ow_hi);
@@ -724,46 +769,8 @@ static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8
             fn(&win, &run, w, rq);
         }
     }
-    {
-        const int32_t out_h = g->out_h, n_border = out_h * out_w - n_interior;
-        const int32_t parts = groups >= n_cores ? 1 : n_cores / groups;
-        int32_t g0, g1, b0 = 0, b1 = 0, first, last, index = 0;
-        d2d_border_t b;
-        if (parts == 1) {
-            d2d_split(groups, core_id, n_cores, &g0, &g1);
-            b1 = (n_border + 2) / 3;
-        } else {
-            g0 = core_id / parts < groups ? core_id / parts : groups;
-            g1 = g0 < groups ? g0 + 1 : groups;
-            d2d_split((n_border + 2) / 3, core_id % parts, parts, &b0, &b1);
-        }
-        if (core_id == 0 && !interior_done)
-            d2d_dma_kick(); /* core 0 had no interior block (else a no-op) */
-        if (g1 <= g0 || b1 <= b0 || n_border == 0) {
-            if (core_id == 0)
-                d2d_dma_kick(); /* the 4x4 interior's kick: the end of core 0's share */
-            return;
-        }
-        first = 3 * b0;
-        last = 3 * b1 < n_border ? 3 * b1 : n_border;
-        b.g = g;
-        b.w = w;
-        b.rq = rq;
-        b.sgn = sgn;
-        b.c_lo = 4 * g0;
-        b.c_hi = 4 * g1 < out_c ? 4 * g1 : out_c;
-        for (int32_t s = 0; s < D2D_PENDING_SLOTS; s++)
-            b.slot[s].n = 0;
-        border_rect(&b, in, out, 0, oh_lo, 0, out_w, 0, &index, first, last);
-        border_rect(&b, in, out, oh_lo, oh_hi, 0, ow_lo, 1, &index, first, last);
-        border_rect(&b, in, out, oh_lo, oh_hi, ow_hi, out_w, 1, &index, first, last);
-        border_rect(&b, in, out, oh_hi, out_h, 0, out_w, 0, &index, first, last);
-        for (int32_t s = 0; s < D2D_PENDING_SLOTS; s++)
-            if (b.slot[s].n > 0)
-                flush_slot(&b, &b.slot[s]);
-        if (core_id == 0)
-            d2d_dma_kick(); /* likewise (a no-op when kicked already) */
-    }
+    if (core_id == 0)
+        d2d_dma_kick(); /* a core 0 that did not kick in its interior (else a no-op) */
 }
 
 void d2d_conv2d_u8_s8(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,

@@ -270,6 +270,11 @@ void d2d_dma_kick(void)
     /* transfers are issued (poisoned, in flight) at their *_async call */
 }
 
+void d2d_dma_kick_when(int now)
+{
+    (void)now; /* likewise */
+}
+
 void d2d_dma_wait(d2d_dma_job_t *job)
 {
     uint32_t t0 = d2d_perf_read();

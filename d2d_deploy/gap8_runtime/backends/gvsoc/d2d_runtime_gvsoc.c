@@ -25,13 +25,17 @@
  *    what orders them. When all 16 counters are in use, the oldest outstanding job is
  *    completed early (counted in d2d_gvsoc_dma_forced_waits) so the allocation cannot
  *    deadlock; its later d2d_dma_wait returns at once.
- *  - Deferred start (d2d_dma_kick): the *_async calls only queue their commands in L1; the
- *    kick (a kernel's, once its code is in the icache), a wait on a queued job, or a full
- *    queue pushes them to mchan. Why: the cluster reaches L2 through one 4 B/cycle path
- *    shared by the DMA, the icache refills and the cores' loads, and mchan keeps up to 8
- *    bursts of 256 B queued on it, so an icache miss while a transfer runs waits up to ~500
- *    cycles; started from the tile loop, the transfers met the loop's and the kernel's cold
- *    code after them at every tile.
+ *  - Deferred start (d2d_dma_kick, d2d_dma_kick_when): the *_async calls only queue their
+ *    commands in L1 (smallest first; the counter is reserved at issue); a kernel's kick on
+ *    core 0, a wait on a queued job, or a full queue pushes them to mchan. Why: the cluster
+ *    reaches L2 through one 4 B/cycle router shared by the DMA and the icache refills, and
+ *    mchan's L1 side runs ahead of it, so a transfer books the router for its whole length at
+ *    once: an icache miss while a transfer runs waits for the rest of it (GVSoC gap8_revc:
+ *    up to ~7 k cycles, the refills one at a time), and the 4 KiB shared icache replaces a
+ *    random way, so every cold line fetched (the kick's own included) may evict a line that
+ *    another core then refetches behind the transfer. Hence the kernels start the transfers
+ *    from a loop whose code is in the icache, and the kick is short and rehearsed there
+ *    (d2d_dma_kick_when(0) runs the same instructions on a dummy port).
  *  - Counters: RI5CY PCCR 0 cycles, 1 instructions, 2 load stalls, all enabled and running
  *    on every core from boot. d2d_perf_read = core 0's cycles; d2d_perf_dma = cycles core 0
  *    spent inside d2d_dma_wait (waiting for transfers).
@@ -73,10 +77,10 @@
 #define JOB_DONE 0x0d0e0d0eu
 #define JOB_DONE_EARLY 0x0d0ea71eu
 
-/* A queued transfer: its mchan command words (w2d = 0: a 1D command). */
+/* A queued transfer: its mchan command words (w2d = 0: a 1D command) and issue order. */
 typedef struct {
     d2d_dma_job_t *job;
-    uint32_t cmd, l1, l2, w2d;
+    uint32_t cmd, l1, l2, w2d, seq;
 } dma_command_t;
 
 /* The L1 control block (at L1_BASE; all cores read and write it). */
@@ -93,8 +97,12 @@ typedef struct {
     int32_t in_fork;
     d2d_dma_job_t *dma_owner[DMA_COUNTERS];
     uint32_t dma_seq[DMA_COUNTERS];
-    uint32_t dma_queued; /* commands in dma_queue, started by the next d2d_dma_kick */
+    uint32_t dma_queued; /* commands in dma_queue (by size), started by the next d2d_dma_kick */
     dma_command_t dma_queue[DMA_COUNTERS];
+    /* where d2d_dma_kick_when(0) writes instead of mchan and the job records */
+    volatile uint32_t dry_port;
+    uint32_t dry_state, dry_seq[DMA_COUNTERS];
+    d2d_dma_job_t *dry_owner[DMA_COUNTERS];
 } l1_ctrl_t;
 
 #define CTRL ((l1_ctrl_t *)L1_BASE)
@@ -394,32 +402,43 @@ static inline uint32_t counter_take(d2d_dma_job_t *job)
     return tid;
 }
 
-/* The smallest queued transfer goes first: the kick's own code after its first command is
- * fetched (one icache line at a time, from L2) while that transfer runs, and a small one is
- * over before it can delay the fetch; the others then find that code in the icache. */
-void d2d_dma_kick(void)
+/* The queue in order (smallest first: a refill that meets a small transfer waits less). Every
+ * counter was reserved at issue (dma_busy counts queued jobs), so CMD always has one free.
+ * One path for both: with now == 0 the same instructions go to the dry_* words, so a kernel
+ * can call this at every step of its loop and find its lines in the icache at the real kick;
+ * kept short, as the lines it does fetch evict others (file header). */
+void d2d_dma_kick_when(int now)
 {
     l1_ctrl_t *c = CTRL;
     const uint32_t n = c->dma_queued;
     if (n == 0)
         return;
-    uint32_t first = 0;
-    for (uint32_t i = 1; i < n; i++)
-        if ((c->dma_queue[i].cmd & 0xffffu) < (c->dma_queue[first].cmd & 0xffffu))
-            first = i;
-    const dma_command_t t = c->dma_queue[first];
-    c->dma_queue[first] = c->dma_queue[0];
-    c->dma_queue[0] = t;
-    for (uint32_t i = 0; i < n; i++) {
-        const dma_command_t *q = &c->dma_queue[i];
-        counter_take(q->job);
-        REG32(DMA_CMD) = q->cmd;
-        REG32(DMA_CMD) = q->l1;
-        REG32(DMA_CMD) = q->l2;
+    uint32_t on = 0u - (uint32_t)(now != 0);
+    __asm__("" : "+r"(on)); /* a mask, not a branch: GCC would split the loop in two */
+#define D2D_PICK(real, dry) ((((uintptr_t)(real)) & on) | (((uintptr_t)(dry)) & ~on))
+    volatile uint32_t *const port = (volatile uint32_t *)D2D_PICK(DMA_CMD, &c->dry_port);
+    d2d_dma_job_t **const owner = (d2d_dma_job_t **)D2D_PICK(c->dma_owner, c->dry_owner);
+    uint32_t *const seq = (uint32_t *)D2D_PICK(c->dma_seq, c->dry_seq);
+    const dma_command_t *q = c->dma_queue, *const end = q + n;
+    c->dma_queued = n & ~on;
+    do {
+        const uint32_t tid = *port & (DMA_COUNTERS - 1u); /* reading CMD allocates a counter */
+        d2d_dma_job_t *const job = q->job;
+        owner[tid] = job;
+        seq[tid] = q->seq;
+        *(uint32_t *)D2D_PICK(&job->state, &c->dry_state) = JOB_ISSUED + tid;
+        *port = q->cmd;
+        *port = q->l1;
+        *port = q->l2;
         if (q->w2d != 0)
-            REG32(DMA_CMD) = q->w2d;
-    }
-    c->dma_queued = 0;
+            *port = q->w2d;
+    } while (++q != end);
+#undef D2D_PICK
+}
+
+void d2d_dma_kick(void)
+{
+    d2d_dma_kick_when(1);
 }
 
 /* call: bit 0 = EXT2LOC (L2 -> L1), bit 1 = 2D (rows of chunk bytes, stride apart in L2).
@@ -438,14 +457,22 @@ static void __attribute__((noinline)) dma_issue(d2d_dma_job_t *job, uint32_t l1,
         dma_push_rows(l1, l2, ext2loc, rows, chunk, stride);
         return;
     }
-    if (CTRL->dma_queued == DMA_COUNTERS)
+    if (CTRL->dma_busy == DMA_COUNTERS) { /* queued jobs hold counters too: start them first */
         d2d_dma_kick();
-    dma_command_t *q = &CTRL->dma_queue[CTRL->dma_queued++];
+        dma_free_oldest();
+    }
+    const uint32_t cmd = rows * chunk | (ext2loc << 16) | (1u << 17) | (is_2d << 17);
+    uint32_t k = CTRL->dma_queued++;
+    for (; k > 0 && (CTRL->dma_queue[k - 1].cmd & 0xffffu) > (cmd & 0xffffu); k--)
+        CTRL->dma_queue[k] = CTRL->dma_queue[k - 1];
+    dma_command_t *q = &CTRL->dma_queue[k];
     q->job = job;
-    q->cmd = rows * chunk | (ext2loc << 16) | (1u << 17) | (is_2d << 17);
+    q->cmd = cmd;
     q->l1 = l1;
     q->l2 = l2;
     q->w2d = is_2d ? (stride << 16) | chunk : 0u;
+    q->seq = CTRL->dma_next_seq++;
+    CTRL->dma_busy++;
     job->state = JOB_QUEUED;
 }
 

@@ -130,6 +130,11 @@ void d2d_dma_kick(void)
     /* pi_cl_dma_cmd starts each transfer at once */
 }
 
+void d2d_dma_kick_when(int now)
+{
+    (void)now; /* likewise */
+}
+
 void d2d_dma_wait(d2d_dma_job_t *job)
 {
     pi_cl_dma_cmd_wait(&job->cmd);
