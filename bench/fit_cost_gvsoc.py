@@ -2,15 +2,16 @@
 
 Runs a fitting set of graphs (FCNN-shaped at other sizes/widths, and tests/random_graphs.py
 kinds) on GVSoC through `verify --backend gvsoc`'s code path, and fits, over their conv
-layers, measured cycles = a[path] * kernel-model compute cycles + b * tiles + c, one scale per
-kernel path (planner/cost.py conv_path: plane, simd, scalar), by least squares (no coefficient below 0) on
-the relative error (each row divided by its measurement, so small layers count as much as big
-ones). The DMA the planner's estimate leaves exposed (its first load and last store per layer,
-or DMA-bound tiles) is taken off the measurement first, so the fitted compute plus that DMA is
-the estimate the planner then makes. Then it prints, for the conv layers of held-out graphs (the FCNN's own shapes among
+layers, measured cycles = a[path] * kernel-model compute cycles + b * tiles + c + d * exposed
+DMA cycles, one scale per kernel path (planner/cost.py conv_path: plane, simd, scalar), by least
+squares (no coefficient below 0) on the relative error (each row divided by its measurement, so
+small layers count as much as big ones). The exposed DMA is what the planner's estimate leaves
+exposed (its first load and last store per layer, or DMA-bound tiles) at the target's assumed
+dma.* rates; d multiplies the conv layers' DMA cycles in the planner (cost.calibration), so the
+fit is the estimate the planner then makes. Then it prints, for the conv layers of held-out graphs (the FCNN's own shapes among
 them), the uncalibrated kernel model's error and the fitted model's error.
 
-With --write it stores a, b, c as targets/gap8.json's "cost_fit" (planner/cost.py
+With --write it stores a, b, c, d as targets/gap8.json's "cost_fit" (planner/cost.py
 calibration applies them to every conv layer). That changes the planner's tile choices, so the
 graphs are planned with the calibration in force when measured: rerun after writing until the
 fit is stable (each run plans with the fit the previous one wrote).
@@ -41,6 +42,7 @@ from d2d_deploy.verify import load_frames, verify_backend
 
 FIT = [("fcnn 96px w0.5", lambda: testing.fcnn_like_graph(seed=1, input_size=96, width=0.5)),
        ("fcnn 128px w1.5", lambda: testing.fcnn_like_graph(seed=2, input_size=128, width=1.5)),
+       ("fcnn 144px w1", lambda: testing.fcnn_like_graph(seed=3, input_size=144, width=1.0)),
        ("conv3x3_s1", lambda: testing.random_graph("conv3x3_s1", seed=11)),
        ("conv3x3_s2", lambda: testing.random_graph("conv3x3_s2", seed=12)),
        ("pointwise", lambda: testing.random_graph("pointwise", seed=13))]
@@ -63,9 +65,10 @@ def measure(name: str, graph, tmp: Path) -> list[dict]:
     for m in options["backend_data"]["gvsoc"]["layers"]:
         if m["op"] == "conv":
             lp = plan.layer(m["name"])
-            per_layer = cost.calibration(layer_geometry(graph, graph.layer(m["name"])), plan.target)["per_layer_cycles"]
-            rows.append({"graph": name, "layer": m["name"],
-                         "dma_exposed_cycles": lp.est["cycles"] - lp.est["compute_cycles"] - per_layer,
+            fit = cost.calibration(layer_geometry(graph, graph.layer(m["name"])), plan.target)
+            rows.append({"graph": name, "layer": m["name"],  # exposed DMA at the target's dma.* rates
+                         "dma_exposed_cycles": (lp.est["cycles"] - lp.est["compute_cycles"] - fit["per_layer_cycles"])
+                         / fit["dma_scale"],
                          "path": cost.conv_path(layer_geometry(graph, graph.layer(m["name"]))),
                          "est_cycles": lp.est["cycles"], "model_compute_cycles": lp.est["model_compute_cycles"],
                          "tiles": len(lp.tiles), "measured_cycles": m["cycles"]})
@@ -81,7 +84,8 @@ def write_fit(coef, n_fit: int) -> Path:
     fit = {"source": f"bench/fit_cost_gvsoc.py --write: least squares on {n_fit} conv layers measured on GVSoC "
                      f"gap8_revc ({', '.join(n for n, _ in FIT)}); held-out error printed by the same script",
            "conv_scale": {p: round(float(a), 3) for p, a in zip(cost.CONV_PATHS, coef)},
-           "conv_per_tile_cycles": int(round(float(coef[3]))), "conv_per_layer_cycles": int(round(float(coef[4])))}
+           "conv_per_tile_cycles": int(round(float(coef[3]))), "conv_per_layer_cycles": int(round(float(coef[4]))),
+           "conv_dma_scale": round(float(coef[5]), 3)}
     body = text.rstrip()[:-1].rstrip()  # without the closing brace
     text = f'{body},\n  "cost_fit": {json.dumps(fit)}\n}}\n'
     json.loads(text)  # still one valid target
@@ -110,25 +114,26 @@ def main() -> int:
         fit_rows = [r for name, make in FIT for r in measure(name, make(), Path(tmp))]
         held_rows = [r for name, make in HELD_OUT for r in measure(name, make(), Path(tmp))]
     def features(r):
-        return [r["model_compute_cycles"] * (r["path"] == p) for p in cost.CONV_PATHS] + [r["tiles"], 1.0]
+        return ([r["model_compute_cycles"] * (r["path"] == p) for p in cost.CONV_PATHS]
+                + [r["tiles"], 1.0, r["dma_exposed_cycles"]])
 
     x = np.array([features(r) for r in fit_rows])
-    y = np.array([r["measured_cycles"] - r["dma_exposed_cycles"] for r in fit_rows])
     measured = np.array([r["measured_cycles"] for r in fit_rows])
-    coef = fit_nonnegative(x / measured[:, None], y / measured)
+    coef = fit_nonnegative(x / measured[:, None], np.ones(len(fit_rows)))
     print(f"fitted on {len(fit_rows)} conv layers of: {', '.join(n for n, _ in FIT)}")
     scales = " / ".join(f"{p} {a:.3f}" for p, a in zip(cost.CONV_PATHS, coef))
     print(f"GVSoC gap8_revc cycles = [{scales}] x kernel-model compute cycles (by conv path) + "
-          f"{coef[3]:,.0f} x tiles + {coef[4]:,.0f}")
+          f"{coef[3]:,.0f} x tiles + {coef[4]:,.0f} + {coef[5]:.3f} x exposed DMA cycles (at the target's dma.* rates)")
     print(f"planned with {'the cost_fit in force' if 'cost_fit' in load_target('gap8') else 'no cost_fit'}; "
           "est = the planner's ESTIMATE of the layer")
     print(f"{'set':<9}{'graph':<36}{'layer':<10}{'measured':>11}{'estimate':>11}{'err':>8}{'fitted':>11}{'err':>8}")
-    result = {"coef": {**{f"scale_{p}": a for p, a in zip(cost.CONV_PATHS, coef)}, "per_tile": coef[3], "per_layer": coef[4]},
+    result = {"coef": {**{f"scale_{p}": a for p, a in zip(cost.CONV_PATHS, coef)}, "per_tile": coef[3], "per_layer": coef[4],
+                       "dma_scale": coef[5]},
               "rows": []}
     for label, rows in (("fit", fit_rows), ("held-out", held_rows)):
         errs = []
         for r in rows:
-            fitted = float(np.dot(coef, features(r))) + r["dma_exposed_cycles"]
+            fitted = float(np.dot(coef, features(r)))
             e_raw = r["est_cycles"] / r["measured_cycles"] - 1
             e_fit = fitted / r["measured_cycles"] - 1
             errs.append(abs(e_fit))

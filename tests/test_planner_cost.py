@@ -106,7 +106,8 @@ def test_conv_calibration_scales_the_kernel_model_per_path():
     # single-buffered, so both plans take one tile (nothing to overlap)
     base = {k: v for k, v in load_target("gap8", {"double_buffer": False}).items() if k != "cost_fit"}
     fitted = {**base, "cost_fit": {"conv_scale": {"plane": 3.0, "simd": 2.0, "scalar": 5.0},
-                                   "conv_per_tile_cycles": 100, "conv_per_layer_cycles": 50}}
+                                   "conv_per_tile_cycles": 100, "conv_per_layer_cycles": 50,
+                                   "conv_dma_scale": 3.0}}
     g = GraphBuilder("calib", (20, 20, 8))
     g.conv("c", "input", 8)
     g.pool("p", "c", "maxpool", (2, 2), (2, 2))
@@ -116,7 +117,8 @@ def test_conv_calibration_scales_the_kernel_model_per_path():
     model = conv.est["compute_cycles"]  # uncalibrated: the kernel model itself
     assert conv_fit.est["model_compute_cycles"] == model
     assert conv_fit.est["compute_cycles"] == pytest.approx(2.0 * model + 100, abs=1)  # simd path: 8 -> 8
-    assert conv_fit.est["cycles"] == pytest.approx(50 + 2.0 * model + 100 + conv.est["dma_cycles"], abs=1)
+    assert conv_fit.est["dma_cycles"] == pytest.approx(3.0 * conv.est["dma_cycles"], abs=1)
+    assert conv_fit.est["cycles"] == pytest.approx(50 + 2.0 * model + 100 + 3.0 * conv.est["dma_cycles"], abs=1)
     assert conv.est["cycles"] == pytest.approx(cost.LAYER_OVH + model + conv.est["dma_cycles"], abs=1)
     pool, pool_fit = (plan_layer(graph, graph.layer("p"), t) for t in (base, fitted))
     assert pool.est == pool_fit.est  # only conv layers are calibrated

@@ -61,8 +61,10 @@ that instruction counts miss. The kernel model:
 With these figures a 3x3 conv 16 -> 32 channels (34x34, unpadded) runs at ~15 MAC/cycle on 8
 cores, FCNN layer 1 (one input channel) at ~7.7 MAC/cycle, the 3-channel head at ~4.
 The calibration multiplies a conv layer's compute by its path's scale (plane / simd / scalar,
-conv_path()), adds a fitted cost per tile and replaces LAYER_OVH by a fitted cost per layer;
-pool, add, linear and decode stay uncalibrated (not in the fitting set).
+conv_path()), adds a fitted cost per tile, replaces LAYER_OVH by a fitted cost per layer and
+scales its DMA cycles by a fitted factor (the target's dma.* figures are assumptions; GVSoC's
+cluster reaches L2 at 4 B/cycle); pool, add, linear and decode stay uncalibrated (not in the
+fitting set).
 Not modelled: the per-class setup of clipped border windows, instruction-cache misses (except
 as the calibration absorbs them), the FC side (camera, frame hand-over, cluster start-up) and L3 traffic; DMA rates are in cluster
 cycles whatever the FC/cluster clock ratio. fps = cluster clock / estimated cycles per frame.
@@ -239,14 +241,16 @@ def calibration(geom: LayerGeometry, target: dict) -> dict:
     """The target's fit of this layer's kernel model to GVSoC (target["cost_fit"]), or the identity.
 
     Only the conv kernels are fitted (bench/fit_cost_gvsoc.py --write): their calibrated compute
-    is scale[conv_path] x the kernel model's compute + per_tile_cycles x tiles, and
-    per_layer_cycles replaces LAYER_OVH. Every other op keeps the kernel model as it is.
+    is scale[conv_path] x the kernel model's compute + per_tile_cycles x tiles,
+    per_layer_cycles replaces LAYER_OVH, and their DMA cycles (dma_cycles, from the target's
+    assumed dma.* figures) are multiplied by dma_scale. Every other op keeps the kernel model
+    and the DMA model as they are.
     """
     fit = target.get("cost_fit")
     if fit is None or geom.op != "conv":
-        return {"scale": 1.0, "per_tile_cycles": 0.0, "per_layer_cycles": LAYER_OVH}
+        return {"scale": 1.0, "per_tile_cycles": 0.0, "per_layer_cycles": LAYER_OVH, "dma_scale": 1.0}
     return {"scale": fit["conv_scale"][conv_path(geom)], "per_tile_cycles": fit["conv_per_tile_cycles"],
-            "per_layer_cycles": fit["conv_per_layer_cycles"]}
+            "per_layer_cycles": fit["conv_per_layer_cycles"], "dma_scale": fit["conv_dma_scale"]}
 
 
 def calibrated_compute(compute, n_tiles, fit: dict):

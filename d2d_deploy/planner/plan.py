@@ -89,7 +89,7 @@ def plan_layer(graph: IntGraph, layer: Layer, target: dict, orders: tuple[str, .
     best = None
     for order in orders:
         moved = {k: full(v) for k, v in traffic(geom, h, w, c, order).items()}
-        dma = full(cost.dma_cycles(moved, target))
+        dma = full(cost.dma_cycles(moved, target)) * fit["dma_scale"]
         cycles = np.where(fits, cost.layer_cycles(compute, dma, n_tiles, double_buffer, fit["per_layer_cycles"]), np.inf)
         # lexsort: the last key is primary -> fastest, then fewest tiles, then aligned, then least L1
         keys = [a.ravel() for a in (l1_total, misaligned, n_tiles, cycles)]

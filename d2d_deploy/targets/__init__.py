@@ -98,7 +98,7 @@ def _check_cost_fit(fit, source: str) -> None:
 
     scales = fit.get("conv_scale") if isinstance(fit, dict) else None
     checks = [(f"conv_scale.{p}", number(scales, p)) for p in CONV_PATHS]
-    checks += [(key, number(fit, key)) for key in ("conv_per_tile_cycles", "conv_per_layer_cycles")]
+    checks += [(key, number(fit, key)) for key in ("conv_per_tile_cycles", "conv_per_layer_cycles", "conv_dma_scale")]
     for name, ok in checks:
         if not ok:
             raise TargetError(f"target file '{source}': field 'cost_fit.{name}' missing or not a number >= 0")

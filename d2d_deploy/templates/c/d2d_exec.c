@@ -11,11 +11,11 @@
  * waited for all together.
  * Why the transfers are issued after the bookkeeping, right before the fork, and started
  * (d2d_dma_kick, d2d_runtime.h) by the kernel on core 0: on GAP8 the cluster reaches L2
- * through one path (GVSoC gap8_revc: cluster_ico, 4 B/cycle) shared by the DMA, the
- * instruction cache refills and the cores' loads, and the DMA keeps up to 8 bursts of 256 B
- * queued on it, so any L2 access of a core while a transfer runs waits up to ~500 cycles.
- * Reading the tables (L2) and running the loop's and the kernel's cold code before the
- * transfers start keeps that wait off every core's path. The kernels that do not kick (pool,
+ * through one path (GVSoC gap8_revc: cluster_ico, 4 B/cycle) shared by the DMA and the
+ * instruction cache refills, which a transfer books for its whole length as it starts, so an
+ * icache miss or L2 load while a transfer runs waits for the rest of it (the gvsoc backend's
+ * header). Reading the tables (L2) and running the loop's and the kernel's cold code before
+ * the transfers start keeps that wait off every core's path. The kernels that do not kick (pool,
  * add, linear, decode) are kicked by their wrapper here.
  */
 #include "d2d_exec.h"
