@@ -12,9 +12,10 @@ from onnx import helper, numpy_helper
 
 from d2d_deploy import __version__, sim
 from d2d_deploy.errors import OnnxFormatError
+from d2d_deploy.ir import IntGraph
 from d2d_deploy.onnx_io import INTEGER_OPS, read_onnx, value_info, write_onnx
 from d2d_deploy.onnx_io.metadata import from_jsonable, to_jsonable
-from random_graphs import KINDS, assert_graphs_equal, fcnn_like_graph, random_graph, test_images
+from random_graphs import KINDS, GraphBuilder, assert_graphs_equal, fcnn_like_graph, random_graph, test_images
 from cli_runner import run_cli
 
 GRAPHS = [(kind, seed) for kind in KINDS for seed in (0, 1, 2)] + [("fcnn", 0), ("fcnn", 1)]
@@ -88,6 +89,21 @@ def test_rung3_without_onnxruntime_optimizations(written):
         want = sim.simulate(graph, images)
         for layer in graph.layers:
             assert np.array_equal(got[layer.output], want[layer.output]), (kind, layer.name)
+
+
+def test_linear_layer_is_exact_where_int16_pair_sums_would_saturate(tmp_path):
+    """255 x 127 products: a pair of them (64,770) passes int16. onnxruntime's uint8 x int8
+    MatMulInteger saturates there on AVX2 CPUs without VNNI; the linear encoding must not."""
+    b = GraphBuilder("saturating_linear", (3, 3, 8), seed=0)
+    b.weights = lambda shape: np.where(np.arange(np.prod(shape)).reshape(shape) % 5 == 4, -128, 127).astype(np.int8)
+    b.linear("fc", b.input, 6, dtype="int8", relu=False)
+    graph = IntGraph(b.name, b.input, ["fc"], b.tensors, b.layers)
+    write_onnx(graph, tmp_path / "fc.onnx")
+    images = test_images((3, 3, 8))
+    for label in ("full", "random"):
+        want = sim.simulate(graph, images[label])["fc"]
+        got = ort_all_tensors(tmp_path / "fc.onnx", graph, images[label])["fc"]
+        assert np.array_equal(got, want), f"{label}: onnxruntime {got.ravel()[:6]}, simulator {want.ravel()[:6]}"
 
 
 def test_decode_empty_position_map_falls_back_to_the_map_centre_in_onnxruntime():

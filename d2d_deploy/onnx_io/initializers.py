@@ -2,9 +2,10 @@
 
 Initializer names are "<layer>/<what>". As stored: conv weight int8 [Cout, Cin, kh, kw] (ONNX
 OIHW; the IR's [Cout][kh][kw][Cin] transposed), dwconv weight int8 [C, 1, kh, kw], linear
-weight int8 [K, Cout] (the IR's [Cout][K] transposed, for MatMulInteger); kappa/lambda int64
-[1, C, 1, 1] (linear: [1, Cout]; add: [1], as is kappa2), broadcast over NCHW; the decode
-LUTs as three int64 [256] tables (position, depth, LED), so Gather yields int64 directly.
+weight int8 [Cout, C, H, W] (the IR's [Cout][K], K in HWC order, as the weight of a conv whose
+window is the whole input); kappa/lambda int64 [1, C, 1, 1] (add: [1], as is kappa2),
+broadcast over NCHW; the decode LUTs as three int64 [256] tables (position, depth, LED), so
+Gather yields int64 directly.
 """
 from __future__ import annotations
 
@@ -24,13 +25,14 @@ def _channel_column(values: np.ndarray, op: str) -> np.ndarray:
     values = np.asarray(values, dtype=np.int64)
     if op == "add":
         return values.reshape(1)
-    if op == "linear":
-        return values.reshape(1, -1)
     return values.reshape(1, -1, 1, 1)
 
 
-def parameter_tensors(layer: Layer) -> dict[str, np.ndarray]:
-    """The initializers (name -> array, as stored) of a layer's weight, kappa, kappa2, lambda_, lut."""
+def parameter_tensors(layer: Layer, in_shape: tuple[int, int, int]) -> dict[str, np.ndarray]:
+    """The initializers (name -> array, as stored) of a layer's weight, kappa, kappa2, lambda_, lut.
+
+    in_shape is the layer's (first) input shape (H, W, C): a linear weight is stored per pixel.
+    """
     name, op = layer.name, layer.op
     out = {}
     if op == "conv":
@@ -38,7 +40,9 @@ def parameter_tensors(layer: Layer) -> dict[str, np.ndarray]:
     elif op == "dwconv":
         out[f"{name}/weight"] = np.asarray(layer.weight, np.int8)[:, None, :, :]
     elif op == "linear":
-        out[f"{name}/weight"] = np.ascontiguousarray(np.asarray(layer.weight, np.int8).T)
+        h, w, c = in_shape
+        weight = np.asarray(layer.weight, np.int8).reshape(-1, h, w, c)
+        out[f"{name}/weight"] = np.ascontiguousarray(weight.transpose(0, 3, 1, 2))
     if op in ("conv", "dwconv", "linear", "avgpool", "add"):
         out[f"{name}/kappa"] = _channel_column(layer.kappa, op)
         out[f"{name}/lambda"] = _channel_column(layer.lambda_, op)
@@ -70,8 +74,9 @@ def layer_arrays(name: str, op: str, get: Getter) -> dict[str, np.ndarray]:
             raise MetadataError(f"initializer '{name}/weight' has shape {stored.shape}, a depthwise weight is [C, 1, kh, kw]")
         fields["weight"] = np.ascontiguousarray(stored[:, 0])
     elif op == "linear":
-        fields["weight"] = np.ascontiguousarray(get(f"{name}/weight", np.int8, 2).T)
-    ndim = {"add": 1, "linear": 2}.get(op, 4)
+        stored = get(f"{name}/weight", np.int8, 4)
+        fields["weight"] = np.ascontiguousarray(stored.transpose(0, 2, 3, 1).reshape(stored.shape[0], -1))
+    ndim = 1 if op == "add" else 4
     if op in ("conv", "dwconv", "linear", "avgpool", "add"):
         fields["kappa"] = _int32(f"{name}/kappa", get(f"{name}/kappa", np.int64, ndim))
         fields["lambda_"] = _int32(f"{name}/lambda", get(f"{name}/lambda", np.int64, ndim))

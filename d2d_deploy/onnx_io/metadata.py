@@ -16,7 +16,7 @@ import numpy as np
 
 from d2d_deploy.ir import IntGraph, Layer, TensorInfo
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: linear layers are a whole-input ConvInteger (writer.py), not MatMulInteger
 GRAPH_KEY = "d2d_deploy.graph"
 VERSION_KEY = "d2d_deploy.version"
 
@@ -89,7 +89,8 @@ def graph_from_json(text: str, arrays_of) -> IntGraph:
     except json.JSONDecodeError as exc:
         raise MetadataError(f"'{GRAPH_KEY}' is not valid JSON ({exc.msg} at char {exc.pos})") from None
     if _get(doc, "format", int, GRAPH_KEY) != FORMAT_VERSION:
-        raise MetadataError(f"{GRAPH_KEY}.format is {doc['format']}, this reader knows {FORMAT_VERSION}")
+        raise MetadataError(f"{GRAPH_KEY}.format is {doc['format']}, this reader knows {FORMAT_VERSION}"
+                            " (re-run d2d-deploy quantize to rewrite the model)")
     tensors = {}
     for i, t in enumerate(_get(doc, "tensors", list, GRAPH_KEY)):
         where = f"{GRAPH_KEY}.tensors[{i}]"

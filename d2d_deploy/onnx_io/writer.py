@@ -1,9 +1,11 @@
 """IntGraph -> integer ONNX (opset 17, IR version 8) that onnxruntime executes bit-exactly.
 
 Encoding (see docs/DESIGN.md, "Integer ONNX encoding"): tensors are NCHW, activations
-uint8/int8, every product and sum in int32 (ConvInteger/MatMulInteger) or int64 (Mul/Add).
+uint8/int8, every product and sum in int32 (ConvInteger) or int64 (Mul/Add).
   conv/dwconv/avgpool: ConvInteger (avgpool: all-ones depthwise weight) -> requant
-  linear:  Transpose to NHWC -> Reshape [1, K] -> MatMulInteger(W^T) -> requant -> Reshape [1, C, 1, 1]
+  linear:  ConvInteger whose kernel is the whole input -> requant (out [1, C, 1, 1]); not
+           MatMulInteger: onnxruntime 1.30-1.32's uint8 x int8 MatMulInteger saturates pair
+           sums to int16 on AVX2 CPUs without VNNI, so it is not exact on every machine
   maxpool: MaxPool on uint8/int8
   add:     Cast int64 x2 -> Mul kappa, Mul kappa2 -> Add -> Add lambda -> floor shift/clip/cast
   decode:  Cast int64 -> Add 128 -> Gather the int64 LUTs -> ReduceSum -> integer Div -> int32 [1, 4]
@@ -34,8 +36,8 @@ OPSET = 17
 IR_VERSION = 8
 ONNX_DTYPE = {"uint8": TensorProto.UINT8, "int8": TensorProto.INT8, "int32": TensorProto.INT32}
 INTEGER_OPS = frozenset({
-    "ConvInteger", "MatMulInteger", "MaxPool", "Cast", "Mul", "Add", "Sub", "Mod", "Div", "Clip",
-    "Equal", "Where", "Transpose", "Reshape", "Gather", "ReduceSum", "Concat",
+    "ConvInteger", "MaxPool", "Cast", "Mul", "Add", "Sub", "Mod", "Div", "Clip",
+    "Equal", "Where", "Reshape", "Gather", "ReduceSum", "Concat",
 })
 DECODE_OUTPUTS = ("u_q8", "v_q8", "d_mm", "led_u8")
 
@@ -124,13 +126,10 @@ def _encode_conv_like(e: _Emitter, graph: IntGraph, layer: Layer) -> None:
 
 def _encode_linear(e: _Emitter, graph: IntGraph, layer: Layer) -> None:
     p, x = layer.name, layer.inputs[0]
-    k = int(np.prod(graph.in_shape(layer)))
-    cout = graph.out_shape(layer)[2]
-    hwc = e.node("Transpose", [x], f"{p}/input_nhwc", f"{p}/to_nhwc", doc=_layer_doc(layer), perm=[0, 2, 3, 1])
-    flat = e.node("Reshape", [hwc, e.const(f"{p}/flat_shape", _int64([1, k]))], f"{p}/input_flat", f"{p}/flatten")
-    acc = e.node("MatMulInteger", [flat, f"{p}/weight"], f"{p}/acc", f"{p}/MatMulInteger")
-    y = _requant(e, layer, acc, f"{p}/y_flat", graph.tensor(layer.output).dtype)
-    e.node("Reshape", [y, e.const(f"{p}/out_shape", _int64([1, cout, 1, 1]))], layer.output, f"{p}/to_nchw")
+    h, w, _ = graph.in_shape(layer)
+    acc = e.node("ConvInteger", [x, f"{p}/weight"], f"{p}/acc", f"{p}/ConvInteger", doc=_layer_doc(layer),
+                 group=1, dilations=[1, 1], kernel_shape=[h, w], strides=[1, 1], pads=[0, 0, 0, 0])
+    _requant(e, layer, acc, layer.output, graph.tensor(layer.output).dtype)
 
 
 def _encode_add(e: _Emitter, graph: IntGraph, layer: Layer) -> None:
@@ -194,7 +193,7 @@ ENCODERS = {"conv": _encode_conv_like, "dwconv": _encode_conv_like, "avgpool": _
 
 
 def _encode_layer(e: _Emitter, graph: IntGraph, layer: Layer) -> None:
-    for name, array in parameter_tensors(layer).items():
+    for name, array in parameter_tensors(layer, graph.in_shape(layer)).items():
         e.const(name, array)
     if layer.op == "maxpool":
         e.node("MaxPool", [layer.inputs[0]], layer.output, f"{layer.name}/MaxPool", doc=_layer_doc(layer), **_window_attrs(layer))
