@@ -102,12 +102,14 @@ def test_shape_sensitivity():
     assert cost.tile_compute_cycles(geom, 8, 3, 3, 8) < cost.tile_compute_cycles(geom, 8, 3, 4, 8)
 
 
-def test_conv_calibration_scales_the_kernel_model_per_path():
+def test_calibration_scales_the_kernel_model_per_conv_path_and_per_op():
     # single-buffered, so both plans take one tile (nothing to overlap)
     base = {k: v for k, v in load_target("gap8", {"double_buffer": False}).items() if k != "cost_fit"}
+    op_scale = {op: 7.0 for op in cost.OTHER_OPS} | {"maxpool": 4.0}
     fitted = {**base, "cost_fit": {"conv_scale": {"plane": 3.0, "simd": 2.0, "scalar": 5.0},
                                    "conv_per_tile_cycles": 100, "conv_per_layer_cycles": 50,
-                                   "conv_dma_scale": 3.0}}
+                                   "op_scale": op_scale, "op_per_tile_cycles": 30, "op_per_layer_cycles": 20,
+                                   "dma_scale": 3.0}}
     g = GraphBuilder("calib", (20, 20, 8))
     g.conv("c", "input", 8)
     g.pool("p", "c", "maxpool", (2, 2), (2, 2))
@@ -121,7 +123,10 @@ def test_conv_calibration_scales_the_kernel_model_per_path():
     assert conv_fit.est["cycles"] == pytest.approx(50 + 2.0 * model + 100 + 3.0 * conv.est["dma_cycles"], abs=1)
     assert conv.est["cycles"] == pytest.approx(cost.LAYER_OVH + model + conv.est["dma_cycles"], abs=1)
     pool, pool_fit = (plan_layer(graph, graph.layer("p"), t) for t in (base, fitted))
-    assert pool.est == pool_fit.est  # only conv layers are calibrated
+    assert len(pool.tiles) == len(pool_fit.tiles) == 1
+    pool_model = pool.est["compute_cycles"]
+    assert pool_fit.est["compute_cycles"] == pytest.approx(4.0 * pool_model + 30, abs=1)  # maxpool's scale
+    assert pool_fit.est["cycles"] == pytest.approx(20 + 4.0 * pool_model + 30 + 3.0 * pool.est["dma_cycles"], abs=1)
 
 
 def test_conv_path_names_the_kernel_loop():

@@ -75,7 +75,9 @@ def test_target_from_file_and_bad_files(tmp_path):
 @pytest.mark.parametrize("edit, field", [(lambda f: f["conv_scale"].pop("scalar"), "cost_fit.conv_scale.scalar"),
                                          (lambda f: f.update(conv_per_tile_cycles="many"), "cost_fit.conv_per_tile_cycles"),
                                          (lambda f: f.pop("conv_scale"), "cost_fit.conv_scale.plane"),
-                                         (lambda f: f.update(conv_dma_scale=-1), "cost_fit.conv_dma_scale")])
+                                         (lambda f: f["op_scale"].pop("decode"), "cost_fit.op_scale.decode"),
+                                         (lambda f: f.pop("op_per_layer_cycles"), "cost_fit.op_per_layer_cycles"),
+                                         (lambda f: f.update(dma_scale=-1), "cost_fit.dma_scale")])
 def test_incomplete_cost_fit_names_the_field(tmp_path, edit, field):
     raw = json.loads(resources.files("d2d_deploy.targets").joinpath("gap8.json").read_text())
     edit(raw["cost_fit"])

@@ -3,10 +3,10 @@
 It models the kernels of gap8_runtime as documented in gap8_runtime/include/d2d_kernels.h and
 src/d2d_conv.c, src/d2d_conv_plane.c (built with D2D_USE_XPULP for GAP8). The constants below
 are not fitted: each is a named count of the instructions the kernels execute (read off their
-GVSoC instruction traces). What is fitted is one correction per conv kernel path on top of them
-(calibration(): target["cost_fit"], written by bench/fit_cost_gvsoc.py --write from GVSoC
-gap8_revc measurements of a fitting set of layers): stalls, cache misses and the tile loop's cost
-that instruction counts miss. The kernel model:
+GVSoC instruction traces). What is fitted is one correction per conv kernel path and per other
+op on top of them (calibration(): target["cost_fit"], written by bench/fit_cost_gvsoc.py --write
+from GVSoC gap8_revc measurements of a fitting set of layers): stalls, cache misses and the tile
+loop's cost that instruction counts miss. The kernel model:
 - General and pointwise conv, "simd" path (Cin % 4 == 0, C_out % 4 == 0, tile rows of 4+
   pixels): each output row in blocks of 4 pixels x 4 output channels (the d2d_conv4x4 asm
   routine); a width that is not a multiple of 4 ends in one more block on the row's last 4
@@ -61,10 +61,10 @@ that instruction counts miss. The kernel model:
 With these figures a 3x3 conv 16 -> 32 channels (34x34, unpadded) runs at ~15 MAC/cycle on 8
 cores, FCNN layer 1 (one input channel) at ~7.7 MAC/cycle, the 3-channel head at ~4.
 The calibration multiplies a conv layer's compute by its path's scale (plane / simd / scalar,
-conv_path()), adds a fitted cost per tile, replaces LAYER_OVH by a fitted cost per layer and
-scales its DMA cycles by a fitted factor (the target's dma.* figures are assumptions; GVSoC's
-cluster reaches L2 at 4 B/cycle); pool, add, linear and decode stay uncalibrated (not in the
-fitting set).
+conv_path()) and any other layer's by its op's scale, adds a fitted cost per tile, replaces
+LAYER_OVH by a fitted cost per layer (one pair for conv, one for the other ops) and scales the
+DMA cycles by a fitted factor (the target's dma.* figures are assumptions; GVSoC's cluster
+reaches L2 at 4 B/cycle).
 Not modelled: the per-class setup of clipped border windows, instruction-cache misses (except
 as the calibration absorbs them), the FC side (camera, frame hand-over, cluster start-up) and L3 traffic; DMA rates are in cluster
 cycles whatever the FC/cluster clock ratio. fps = cluster clock / estimated cycles per frame.
@@ -237,20 +237,26 @@ def conv_path(geom: LayerGeometry) -> str:
     return "simd" if geom.in_shape[2] % 4 == 0 and geom.out_shape[2] % 4 in (0, 3) else "scalar"
 
 
+OTHER_OPS = ("dwconv", "maxpool", "avgpool", "add", "linear", "decode")  # one calibration scale each
+
+
 def calibration(geom: LayerGeometry, target: dict) -> dict:
     """The target's fit of this layer's kernel model to GVSoC (target["cost_fit"]), or the identity.
 
-    Only the conv kernels are fitted (bench/fit_cost_gvsoc.py --write): their calibrated compute
-    is scale[conv_path] x the kernel model's compute + per_tile_cycles x tiles,
-    per_layer_cycles replaces LAYER_OVH, and their DMA cycles (dma_cycles, from the target's
-    assumed dma.* figures) are multiplied by dma_scale. Every other op keeps the kernel model
-    and the DMA model as they are.
+    bench/fit_cost_gvsoc.py --write fits it: a layer's calibrated compute is scale x the kernel
+    model's compute + per_tile_cycles x tiles, per_layer_cycles replaces LAYER_OVH, and its DMA
+    cycles (dma_cycles, from the target's assumed dma.* figures) are multiplied by dma_scale.
+    A conv layer takes its conv path's scale (conv_scale) and the conv costs per tile and layer;
+    every other op its own scale (op_scale) and the costs per tile and layer fitted on those ops.
     """
     fit = target.get("cost_fit")
-    if fit is None or geom.op != "conv":
+    if fit is None:
         return {"scale": 1.0, "per_tile_cycles": 0.0, "per_layer_cycles": LAYER_OVH, "dma_scale": 1.0}
-    return {"scale": fit["conv_scale"][conv_path(geom)], "per_tile_cycles": fit["conv_per_tile_cycles"],
-            "per_layer_cycles": fit["conv_per_layer_cycles"], "dma_scale": fit["conv_dma_scale"]}
+    if geom.op == "conv":
+        return {"scale": fit["conv_scale"][conv_path(geom)], "per_tile_cycles": fit["conv_per_tile_cycles"],
+                "per_layer_cycles": fit["conv_per_layer_cycles"], "dma_scale": fit["dma_scale"]}
+    return {"scale": fit["op_scale"][geom.op], "per_tile_cycles": fit["op_per_tile_cycles"],
+            "per_layer_cycles": fit["op_per_layer_cycles"], "dma_scale": fit["dma_scale"]}
 
 
 def calibrated_compute(compute, n_tiles, fit: dict):

@@ -90,15 +90,19 @@ def _read_target_file(name_or_path: str) -> tuple[dict, str]:
 
 def _check_cost_fit(fit, source: str) -> None:
     """The optional GVSoC calibration (planner/cost.py calibration) must be complete and numeric."""
-    from d2d_deploy.planner.cost import CONV_PATHS
+    from d2d_deploy.planner.cost import CONV_PATHS, OTHER_OPS
 
     def number(d, key):
         value = d.get(key) if isinstance(d, dict) else None
         return not isinstance(value, bool) and isinstance(value, (int, float)) and value >= 0
 
-    scales = fit.get("conv_scale") if isinstance(fit, dict) else None
-    checks = [(f"conv_scale.{p}", number(scales, p)) for p in CONV_PATHS]
-    checks += [(key, number(fit, key)) for key in ("conv_per_tile_cycles", "conv_per_layer_cycles", "conv_dma_scale")]
+    def field(key):
+        return fit.get(key) if isinstance(fit, dict) else None
+
+    checks = [(f"conv_scale.{p}", number(field("conv_scale"), p)) for p in CONV_PATHS]
+    checks += [(f"op_scale.{op}", number(field("op_scale"), op)) for op in OTHER_OPS]
+    checks += [(key, number(fit, key)) for key in ("conv_per_tile_cycles", "conv_per_layer_cycles",
+                                                   "op_per_tile_cycles", "op_per_layer_cycles", "dma_scale")]
     for name, ok in checks:
         if not ok:
             raise TargetError(f"target file '{source}': field 'cost_fit.{name}' missing or not a number >= 0")
