@@ -102,6 +102,10 @@ def test_gvsoc_fcnn_default(workdir, fcnn):
         assert e["cycles"] >= e["core_cycles_max"], e  # core 0 times the layer: not less than any core's share
     assert s["cycles_per_frame"] == pytest.approx(sum(e["cycles"] for e in s["layers"]))
     assert s["fps"] == pytest.approx(175e6 / s["cycles_per_frame"])
+    # Regression guard, not a goal: this graph and these frames measured 1,043,152.5 cycles per
+    # frame (GVSoC is deterministic for one build; where the code lands in the icache moves a
+    # frame by up to ~2 %). A change beyond 3 % is a change to look at and re-pin.
+    assert s["cycles_per_frame"] == pytest.approx(1_043_152.5, rel=0.03), s["cycles_per_frame"]
     assert all(0 < b <= 3400 for b in s["stack_bytes_used"])  # inside the target's core stacks
     # report --measured pairs the same layers: estimate vs GVSoC, ratio = measured / estimate
     plan = plan_network(fcnn, load_target("gap8"))
