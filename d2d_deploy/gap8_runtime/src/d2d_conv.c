@@ -242,8 +242,9 @@ D2D_NOINLINE void tail3_u8(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 
 D2D_NOINLINE void tail3_s8_lo0(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 1, 1); }
 D2D_NOINLINE void tail3_s8(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 1, 0); }
 
-/* The interior's code in one section (D2D_CONV4X4_DEFINE's routines, groups_*): contiguous,
- * it takes each icache set once or twice, so the cores' other code evicts less of it. */
+/* The 4x4 routines (D2D_CONV4X4_DEFINE, d2d_xpulp.h) and groups_* (the blocks of the border
+ * and 3-pixel paths) in one section: contiguous, it takes each icache set once or twice, so
+ * the cores' other code evicts less of it. */
 #if defined(__GNUC__) && defined(__riscv)
 #define D2D_CONV_HOT __attribute__((section(".text.d2d_conv_hot")))
 #else
