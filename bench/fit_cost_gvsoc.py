@@ -1,9 +1,10 @@
 """Fit the cost model's ESTIMATE to GVSoC gap8_revc measurements; held-out error.
 
 Runs fitting sets of graphs (FCNN-shaped at other sizes/widths, and tests/random_graphs.py
-kinds) on GVSoC through `verify --backend gvsoc`'s code path. Over the conv layers of FIT it
-fits measured cycles = a[path] * kernel-model compute cycles + b * tiles + c + d * exposed DMA
-cycles, one scale per kernel path (planner/cost.py conv_path: plane, simd, scalar); over the
+kinds, some planned with a small L1 so that every kernel path has layers of many tiles) on
+GVSoC through `verify --backend gvsoc`'s code path. Over the conv layers of FIT it fits measured
+cycles = a[path] * kernel-model compute cycles + b[path] * tiles + c + d * exposed DMA cycles, one
+scale and one cost per tile per kernel path (planner/cost.py conv_path: plane, simd, scalar); over the
 other layers of FIT and OP_FIT (dwconv, pools, add, linear, decode) measured - d * exposed DMA
 = a[op] * kernel-model compute cycles + b' * tiles + c', one scale per op. Least squares (no
 coefficient below 0) on the relative error (each row divided by its measurement, so small
@@ -42,23 +43,27 @@ from d2d_deploy.planner.tiler import layer_geometry
 from d2d_deploy.targets import load_target
 from d2d_deploy.verify import load_frames, verify_backend
 
-FIT = [("fcnn 96px w0.5", lambda: testing.fcnn_like_graph(seed=1, input_size=96, width=0.5)),
-       ("fcnn 128px w1.5", lambda: testing.fcnn_like_graph(seed=2, input_size=128, width=1.5)),
-       ("fcnn 144px w1", lambda: testing.fcnn_like_graph(seed=3, input_size=144, width=1.0)),
-       ("conv3x3_s1", lambda: testing.random_graph("conv3x3_s1", seed=11)),
-       ("conv3x3_s2", lambda: testing.random_graph("conv3x3_s2", seed=12)),
-       ("pointwise", lambda: testing.random_graph("pointwise", seed=13))]
-OP_FIT = [(kind, lambda kind=kind, seed=seed: testing.random_graph(kind, seed=seed))  # their conv layers are not used
+SMALL_L1 = {"l1": 12000}  # the tile budget of the fitting graphs that need many tiles (bytes)
+FIT = [("fcnn 96px w0.5", lambda: testing.fcnn_like_graph(seed=1, input_size=96, width=0.5), {}),
+       ("fcnn 128px w1.5", lambda: testing.fcnn_like_graph(seed=2, input_size=128, width=1.5), {}),
+       ("fcnn 144px w1", lambda: testing.fcnn_like_graph(seed=3, input_size=144, width=1.0), {}),
+       ("conv3x3_s1", lambda: testing.random_graph("conv3x3_s1", seed=11), {}),
+       ("conv3x3_s2", lambda: testing.random_graph("conv3x3_s2", seed=12), {}),
+       ("pointwise", lambda: testing.random_graph("pointwise", seed=13), {})]
+# The scalar path's layers above all take one tile: these give it (and dwconv, add) many-tile layers.
+FIT += [(f"{kind} l1 12k", lambda kind=kind: testing.random_graph(kind, seed=30), SMALL_L1)
+        for kind in ("pointwise", "conv3x3_s1", "dwconv", "add")]
+OP_FIT = [(kind, lambda kind=kind, seed=seed: testing.random_graph(kind, seed=seed), {})  # their conv layers are not used
           for kind, seed in (("dwconv", 16), ("maxpool", 17), ("avgpool", 18), ("global_avgpool", 19),
                              ("add", 20), ("linear", 21), ("decode", 22))]
-HELD_OUT = [("fcnn 160px w1 (the FCNN's shapes)", lambda: testing.fcnn_like_graph(seed=0)),
-            ("conv5x5", lambda: testing.random_graph("conv5x5", seed=14)),
-            ("int8_act", lambda: testing.random_graph("int8_act", seed=15))]
+HELD_OUT = [("fcnn 160px w1 (the FCNN's shapes)", lambda: testing.fcnn_like_graph(seed=0), {}),
+            ("conv5x5", lambda: testing.random_graph("conv5x5", seed=14), {}),
+            ("int8_act", lambda: testing.random_graph("int8_act", seed=15), {})]
 
 
-def measure(name: str, graph, tmp: Path) -> list[dict]:
-    """Per layer: estimate (compute, total), exposed DMA, tiles, GVSoC cycles."""
-    plan = plan_network(graph, load_target("gap8"))
+def measure(name: str, graph, tmp: Path, overrides: dict) -> list[dict]:
+    """Per layer: estimate (compute, total), exposed DMA, tiles, GVSoC cycles (overrides: load_target's)."""
+    plan = plan_network(graph, load_target("gap8", overrides))
     project = tmp / name.replace(" ", "_").replace("(", "").replace(")", "").replace("'", "")
     write_project(project, generate(graph, plan))
     images = load_frames(graph, 1, seed=0)
@@ -75,7 +80,8 @@ def measure(name: str, graph, tmp: Path) -> list[dict]:
                      / fit["dma_scale"],
                      "path": cost.conv_path(geom) if m["op"] == "conv" else m["op"],
                      "est_cycles": lp.est["cycles"], "model_compute_cycles": lp.est["model_compute_cycles"],
-                     "tiles": len(lp.tiles), "measured_cycles": m["cycles"]})
+                     "tiles": len(lp.tiles), "measured_cycles": m["cycles"], "fork_cycles": m["fork_cycles"],
+                     "dma_wait_cycles": m["dma_wait_cycles"]})
     return rows
 
 
@@ -85,14 +91,15 @@ def write_fit(conv: np.ndarray, ops: np.ndarray, n_conv: int, n_ops: int) -> Pat
     text = path.read_text()
     if "cost_fit" in json.loads(text):  # it is the last field: cut it off
         text = text[:text.index('"cost_fit"')].rstrip().rstrip(",") + "\n}"
-    fit = {"source": f"bench/fit_cost_gvsoc.py --write: least squares on {n_conv} conv layers ({', '.join(n for n, _ in FIT)}) "
-                     f"and {n_ops} other layers (those graphs' and {', '.join(n for n, _ in OP_FIT)}) measured on GVSoC "
+    fit = {"source": f"bench/fit_cost_gvsoc.py --write: least squares on {n_conv} conv layers ({', '.join(n for n, _, _ in FIT)}) "
+                     f"and {n_ops} other layers (those graphs' and {', '.join(n for n, _, _ in OP_FIT)}) measured on GVSoC "
                      "gap8_revc; held-out error printed by the same script",
            "conv_scale": {p: round(float(a), 3) for p, a in zip(cost.CONV_PATHS, conv)},
-           "conv_per_tile_cycles": int(round(float(conv[3]))), "conv_per_layer_cycles": int(round(float(conv[4]))),
+           "conv_per_tile_cycles": {p: int(round(float(b))) for p, b in zip(cost.CONV_PATHS, conv[3:6])},
+           "conv_per_layer_cycles": int(round(float(conv[6]))),
            "op_scale": {op: round(float(a), 3) for op, a in zip(cost.OTHER_OPS, ops)},
            "op_per_tile_cycles": int(round(float(ops[-2]))), "op_per_layer_cycles": int(round(float(ops[-1]))),
-           "dma_scale": round(float(conv[5]), 3)}
+           "dma_scale": round(float(conv[7]), 3)}
     body = text.rstrip()[:-1].rstrip()  # without the closing brace
     text = f'{body},\n  "cost_fit": {json.dumps(fit)}\n}}\n'
     json.loads(text)  # still one valid target
@@ -114,7 +121,7 @@ def fit_nonnegative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def conv_features(r: dict) -> list[float]:
     return ([r["model_compute_cycles"] * (r["path"] == p) for p in cost.CONV_PATHS]
-            + [r["tiles"], 1.0, r["dma_exposed_cycles"]])
+            + [r["tiles"] * (r["path"] == p) for p in cost.CONV_PATHS] + [1.0, r["dma_exposed_cycles"]])
 
 
 def op_features(r: dict) -> list[float]:
@@ -133,16 +140,16 @@ def main() -> int:
     ap.add_argument("--write", action="store_true", help="store the fit as targets/gap8.json's cost_fit")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="fit_cost_") as tmp:
-        fit_rows = [r for name, make in FIT for r in measure(name, make(), Path(tmp))]
-        op_fit_rows = [r for name, make in OP_FIT for r in measure(name, make(), Path(tmp)) if r["op"] != "conv"]
-        held_rows = [r for name, make in HELD_OUT for r in measure(name, make(), Path(tmp))]
+        fit_rows = [r for name, make, over in FIT for r in measure(name, make(), Path(tmp), over)]
+        op_fit_rows = [r for name, make, over in OP_FIT for r in measure(name, make(), Path(tmp), over) if r["op"] != "conv"]
+        held_rows = [r for name, make, over in HELD_OUT for r in measure(name, make(), Path(tmp), over)]
     conv_rows = [r for r in fit_rows if r["op"] == "conv"]
     other_rows = [r for r in fit_rows if r["op"] != "conv"] + op_fit_rows
     missing = set(cost.OTHER_OPS) - {r["op"] for r in other_rows}
     if missing:
         raise SystemExit(f"the fitting set has no layer of op(s) {sorted(missing)}")
     conv = relative_fit(conv_rows, conv_features, lambda r: r["measured_cycles"])
-    dma_scale = conv[5]
+    dma_scale = conv[7]
     ops = relative_fit(other_rows, op_features, lambda r: r["measured_cycles"] - dma_scale * r["dma_exposed_cycles"])
 
     def fitted(r: dict) -> float:
@@ -150,19 +157,22 @@ def main() -> int:
             return float(np.dot(conv, conv_features(r)))
         return float(np.dot(ops, op_features(r))) + dma_scale * r["dma_exposed_cycles"]
 
-    print(f"fitted on {len(conv_rows)} conv layers of: {', '.join(n for n, _ in FIT)}")
+    print(f"fitted on {len(conv_rows)} conv layers of: {', '.join(n for n, _, _ in FIT)}")
     scales = " / ".join(f"{p} {a:.3f}" for p, a in zip(cost.CONV_PATHS, conv))
+    tiles = " / ".join(f"{p} {b:,.0f}" for p, b in zip(cost.CONV_PATHS, conv[3:6]))
     print(f"GVSoC gap8_revc cycles = [{scales}] x kernel-model compute cycles (by conv path) + "
-          f"{conv[3]:,.0f} x tiles + {conv[4]:,.0f} + {dma_scale:.3f} x exposed DMA cycles (at the target's dma.* rates)")
-    print(f"and on {len(other_rows)} other layers of those graphs and of: {', '.join(n for n, _ in OP_FIT)}")
+          f"[{tiles}] x tiles (by conv path) + {conv[6]:,.0f} + {dma_scale:.3f} x exposed DMA cycles "
+          "(at the target's dma.* rates)")
+    print(f"and on {len(other_rows)} other layers of those graphs and of: {', '.join(n for n, _, _ in OP_FIT)}")
     op_scales = " / ".join(f"{op} {a:.3f}" for op, a in zip(cost.OTHER_OPS, ops))
     print(f"GVSoC gap8_revc cycles = [{op_scales}] x kernel-model compute cycles (by op) + "
           f"{ops[-2]:,.0f} x tiles + {ops[-1]:,.0f} + {dma_scale:.3f} x exposed DMA cycles")
     print(f"planned with {'the cost_fit in force' if 'cost_fit' in load_target('gap8') else 'no cost_fit'}; "
           "est = the planner's ESTIMATE of the layer")
     print(f"{'set':<9}{'graph':<36}{'layer':<12}{'op':<9}{'measured':>11}{'estimate':>11}{'err':>8}{'fitted':>11}{'err':>8}")
-    result = {"conv_coef": {**{f"scale_{p}": a for p, a in zip(cost.CONV_PATHS, conv)}, "per_tile": conv[3],
-                            "per_layer": conv[4], "dma_scale": dma_scale},
+    result = {"conv_coef": {**{f"scale_{p}": a for p, a in zip(cost.CONV_PATHS, conv)},
+                            **{f"per_tile_{p}": b for p, b in zip(cost.CONV_PATHS, conv[3:6])},
+                            "per_layer": conv[6], "dma_scale": dma_scale},
               "op_coef": {**{f"scale_{op}": a for op, a in zip(cost.OTHER_OPS, ops)}, "per_tile": ops[-2],
                           "per_layer": ops[-1]},
               "rows": []}

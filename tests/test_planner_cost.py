@@ -107,7 +107,7 @@ def test_calibration_scales_the_kernel_model_per_conv_path_and_per_op():
     base = {k: v for k, v in load_target("gap8", {"double_buffer": False}).items() if k != "cost_fit"}
     op_scale = {op: 7.0 for op in cost.OTHER_OPS} | {"maxpool": 4.0}
     fitted = {**base, "cost_fit": {"conv_scale": {"plane": 3.0, "simd": 2.0, "scalar": 5.0},
-                                   "conv_per_tile_cycles": 100, "conv_per_layer_cycles": 50,
+                                   "conv_per_tile_cycles": {"plane": 400, "simd": 100, "scalar": 900}, "conv_per_layer_cycles": 50,
                                    "op_scale": op_scale, "op_per_tile_cycles": 30, "op_per_layer_cycles": 20,
                                    "dma_scale": 3.0}}
     g = GraphBuilder("calib", (20, 20, 8))
@@ -118,7 +118,7 @@ def test_calibration_scales_the_kernel_model_per_conv_path_and_per_op():
     assert len(conv.tiles) == len(conv_fit.tiles) == 1
     model = conv.est["compute_cycles"]  # uncalibrated: the kernel model itself
     assert conv_fit.est["model_compute_cycles"] == model
-    assert conv_fit.est["compute_cycles"] == pytest.approx(2.0 * model + 100, abs=1)  # simd path: 8 -> 8
+    assert conv_fit.est["compute_cycles"] == pytest.approx(2.0 * model + 100, abs=1)  # simd path's: 8 -> 8
     assert conv_fit.est["dma_cycles"] == pytest.approx(3.0 * conv.est["dma_cycles"], abs=1)
     assert conv_fit.est["cycles"] == pytest.approx(50 + 2.0 * model + 100 + 3.0 * conv.est["dma_cycles"], abs=1)
     assert conv.est["cycles"] == pytest.approx(cost.LAYER_OVH + model + conv.est["dma_cycles"], abs=1)
@@ -139,7 +139,8 @@ def test_conv_path_names_the_kernel_loop():
     assert path((16, 16, 8), 8) == "simd"
     assert path((16, 16, 8), 3) == "simd" and path((16, 16, 8), 7) == "simd"  # a last group of 3: CONV3X4
     assert path((16, 16, 3), 8) == "scalar" and path((16, 16, 8), 5) == "scalar" and path((16, 16, 8), 2) == "scalar"
-    assert set(load_target("gap8", {})["cost_fit"]["conv_scale"]) == {"plane", "simd", "scalar"}
+    fit = load_target("gap8", {})["cost_fit"]
+    assert set(fit["conv_scale"]) == set(fit["conv_per_tile_cycles"]) == {"plane", "simd", "scalar"}
 
 
 def test_network_estimate_and_paper_reference():

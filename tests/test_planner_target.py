@@ -73,7 +73,7 @@ def test_target_from_file_and_bad_files(tmp_path):
 
 
 @pytest.mark.parametrize("edit, field", [(lambda f: f["conv_scale"].pop("scalar"), "cost_fit.conv_scale.scalar"),
-                                         (lambda f: f.update(conv_per_tile_cycles="many"), "cost_fit.conv_per_tile_cycles"),
+                                         (lambda f: f["conv_per_tile_cycles"].update(simd="many"), "cost_fit.conv_per_tile_cycles.simd"),
                                          (lambda f: f.pop("conv_scale"), "cost_fit.conv_scale.plane"),
                                          (lambda f: f["op_scale"].pop("decode"), "cost_fit.op_scale.decode"),
                                          (lambda f: f.pop("op_per_layer_cycles"), "cost_fit.op_per_layer_cycles"),

@@ -61,7 +61,8 @@ loop's cost that instruction counts miss. The kernel model:
 With these figures a 3x3 conv 16 -> 32 channels (34x34, unpadded) runs at ~15 MAC/cycle on 8
 cores, FCNN layer 1 (one input channel) at ~7.7 MAC/cycle, the 3-channel head at ~4.
 The calibration multiplies a conv layer's compute by its path's scale (plane / simd / scalar,
-conv_path()) and any other layer's by its op's scale, adds a fitted cost per tile, replaces
+conv_path()) and any other layer's by its op's scale, adds a fitted cost per tile (per conv path;
+one for the other ops), replaces
 LAYER_OVH by a fitted cost per layer (one pair for conv, one for the other ops) and scales the
 DMA cycles by a fitted factor (the target's dma.* figures are assumptions; GVSoC's cluster
 reaches L2 at 4 B/cycle).
@@ -246,14 +247,17 @@ def calibration(geom: LayerGeometry, target: dict) -> dict:
     bench/fit_cost_gvsoc.py --write fits it: a layer's calibrated compute is scale x the kernel
     model's compute + per_tile_cycles x tiles, per_layer_cycles replaces LAYER_OVH, and its DMA
     cycles (dma_cycles, from the target's assumed dma.* figures) are multiplied by dma_scale.
-    A conv layer takes its conv path's scale (conv_scale) and the conv costs per tile and layer;
-    every other op its own scale (op_scale) and the costs per tile and layer fitted on those ops.
+    A conv layer takes its conv path's scale (conv_scale) and cost per tile (conv_per_tile_cycles:
+    each path runs its own code once per tile, so each refills the instruction cache differently)
+    and the conv cost per layer; every other op its own scale (op_scale) and the costs per tile
+    and layer fitted on those ops.
     """
     fit = target.get("cost_fit")
     if fit is None:
         return {"scale": 1.0, "per_tile_cycles": 0.0, "per_layer_cycles": LAYER_OVH, "dma_scale": 1.0}
     if geom.op == "conv":
-        return {"scale": fit["conv_scale"][conv_path(geom)], "per_tile_cycles": fit["conv_per_tile_cycles"],
+        path = conv_path(geom)
+        return {"scale": fit["conv_scale"][path], "per_tile_cycles": fit["conv_per_tile_cycles"][path],
                 "per_layer_cycles": fit["conv_per_layer_cycles"], "dma_scale": fit["dma_scale"]}
     return {"scale": fit["op_scale"][geom.op], "per_tile_cycles": fit["op_per_tile_cycles"],
             "per_layer_cycles": fit["op_per_layer_cycles"], "dma_scale": fit["dma_scale"]}
