@@ -7,7 +7,7 @@ DMA) and prints the per-layer table of `verify --backend gvsoc` plus the issue's
 with its measured value. Outputs are checked against the simulator (a wrong fast program is
 no benchmark). All figures: GVSoC gap8_revc, a model of the chip, not silicon.
 
-    .venv/bin/python bench/bench_gvsoc.py [--model m.q.onnx] [--frames 2] [--l1 36700] [--cores 8] [--json out.json] [--pulp-nn]
+    .venv/bin/python bench/bench_gvsoc.py [--model m.q.onnx] [--frames 2] [--l1 49748] [--cores 8] [--json out.json] [--pulp-nn]
 
 --pulp-nn also runs PULP-NN's kernels on one planned tile of each uint8 conv layer
 (bench/pulpnn_compare.py; PULP-NN from ../shared/third_party/pulp-nn or $D2D_SHARED).

@@ -7,7 +7,7 @@ prints, from minstret: each layer's kernel instructions (inside the compute fork
 emulation (memcpy) and the tile-loop overhead, per MAC and per frame, plus the ELF sections.
 The outputs are checked against the simulator too (a wrong fast program is no benchmark).
 
-    .venv/bin/python bench/bench_rv32.py [--model m.q.onnx] [--frames 2] [--l1 36700] [--cores 8] [--json out.json]
+    .venv/bin/python bench/bench_rv32.py [--model m.q.onnx] [--frames 2] [--l1 49748] [--cores 8] [--json out.json]
 """
 from __future__ import annotations
 

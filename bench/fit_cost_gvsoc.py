@@ -50,7 +50,10 @@ FIT = [("fcnn 96px w0.5", lambda: testing.fcnn_like_graph(seed=1, input_size=96,
        ("conv3x3_s1", lambda: testing.random_graph("conv3x3_s1", seed=11), {}),
        ("conv3x3_s2", lambda: testing.random_graph("conv3x3_s2", seed=12), {}),
        ("pointwise", lambda: testing.random_graph("pointwise", seed=13), {})]
-# The scalar path's layers above all take one tile: these give it (and dwconv, add) many-tile layers.
+# Many-tile layers for every path whatever the calibration's tile choices: the scalar path's
+# layers above all take one tile, and with few tiles a path's cost per tile and its scale trade
+# off (fits planned with each other's tiles alternated between them).
+FIT += [("fcnn 96px w0.5 l1 12k", lambda: testing.fcnn_like_graph(seed=5, input_size=96, width=0.5), SMALL_L1)]
 FIT += [(f"{kind} l1 12k", lambda kind=kind: testing.random_graph(kind, seed=30), SMALL_L1)
         for kind in ("pointwise", "conv3x3_s1", "dwconv", "add")]
 OP_FIT = [(kind, lambda kind=kind, seed=seed: testing.random_graph(kind, seed=seed), {})  # their conv layers are not used

@@ -1,14 +1,14 @@
 """Codegen, rung 6: the generated project bare metal on GVSoC gap8_revc (8 real cores, the
 asynchronous cluster DMA, Xpulp through .insn) equals the numpy simulator on every layer.
 
-Covering subset: the FCNN-like graph at the default target (36.7 KB L1, 8 cores, double
+Covering subset: the FCNN-like graph at the default target (49.7 KB L1, 8 cores, double
 buffered) and at 8 KiB / 1 core / single buffered; twelve tests/random_graphs.py kinds at 8 KiB
 (forced tiling) with 8 and 1 cores and double buffering alternating, one of them with
 channel-split tiles; 2D transfers with an L2 stride over mchan's 15-bit field; the
 3-channel x 4-pixel blocks of a last group of 3 channels in all four asm variants; the portable
 kernels (XPULP=0) once. Faults injected into a generated
 project (one weight byte; a DMA wait removed; every prefetch into slot 0, the one being
-read) must be caught. Needs GVSoC (`make gvsoc`); under CI=true a missing GVSoC fails.
+read; core stacks smaller than their use) must be caught. Needs GVSoC (`make gvsoc`); under CI=true a missing GVSoC fails.
 """
 from __future__ import annotations
 
@@ -102,11 +102,12 @@ def test_gvsoc_fcnn_default(workdir, fcnn):
         assert e["cycles"] >= e["core_cycles_max"], e  # core 0 times the layer: not less than any core's share
     assert s["cycles_per_frame"] == pytest.approx(sum(e["cycles"] for e in s["layers"]))
     assert s["fps"] == pytest.approx(175e6 / s["cycles_per_frame"])
-    # Regression guard, not a goal: this graph and these frames measured 1,043,152.5 cycles per
+    # Regression guard, not a goal: this graph and these frames measured 1,007,337.5 cycles per
     # frame (GVSoC is deterministic for one build; where the code lands in the icache moves a
     # frame by up to ~2 %). A change beyond 3 % is a change to look at and re-pin.
-    assert s["cycles_per_frame"] == pytest.approx(1_043_152.5, rel=0.03), s["cycles_per_frame"]
-    assert all(0 < b <= 3400 for b in s["stack_bytes_used"])  # inside the target's core stacks
+    assert s["cycles_per_frame"] == pytest.approx(1_007_337.5, rel=0.03), s["cycles_per_frame"]
+    stacks = load_target("gap8")["l1"]["core_stack_bytes"]  # inside the target's core stacks
+    assert all(0 < b < size for b, size in zip(s["stack_bytes_used"], stacks, strict=True)), s["stack_bytes_used"]
     # report --measured pairs the same layers: estimate vs GVSoC, ratio = measured / estimate
     plan = plan_network(fcnn, load_target("gap8"))
     cmp = compare_measured(build_report(fcnn, plan), s)
@@ -282,6 +283,19 @@ def test_gvsoc_catches_a_prefetch_into_the_slot_being_read(fault_base, workdir):
     graph, project = _mutated(fault_base, workdir, "slot", "d2d_exec.c",
                               lambda t: t.replace("L->l1.x0[in_slot]", "L->l1.x0[0]"))
     assert "first mismatch" in _caught(graph, project)
+
+
+def test_gvsoc_catches_a_core_stack_too_small(fault_base, workdir):
+    # the other cores' stacks 16 B smaller than the deepest use measured on them: the run must
+    # fail naming the core, not pass on a stack that ran into the next core's
+    graph, base = fault_base
+    options = {"build": str(base)}  # built by the fixture
+    verify_gvsoc.run_gvsoc(graph, frames(graph, 2, seed=9), options)
+    need = max(options["backend_data"]["gvsoc"]["stack_bytes_used"][1:])
+    graph, project = _mutated(fault_base, workdir, "stack", "Makefile.gvsoc",
+                              lambda t: re.sub(r"-DD2D_STACK=\d+", f"-DD2D_STACK={need - 16}", t))
+    message = _caught(graph, project)
+    assert re.search(r"core [1-7] used all \d+ B of its stack", message), message
 
 
 # ---- the runtime alone: barrier, 2D DMA, more jobs than DMA counters, misuse -------------

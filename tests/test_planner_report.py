@@ -32,7 +32,7 @@ def test_report_data_keys_and_values():
     assert {"cycles_per_frame", "fps"} <= set(data["est"])
     for row in data["layers"]:
         assert {"name", "op", "macs", "tile", "n_tiles", "l1_bytes", "est_cycles"} <= set(row)
-    assert data["total_macs"] == 9_664_000 and data["l1"]["capacity"] == 36700
+    assert data["total_macs"] == 9_664_000 and data["l1"]["capacity"] == 49748
     assert [r["name"] for r in data["layers"]] == [layer.name for layer in graph.layers]
     assert data["l2"]["capacity"] == 524288 and data["l2"]["lower_bound"] <= data["l2"]["used"] <= 524288
     assert data["est"]["reference"]["cycles_per_frame"] == 4_400_000
@@ -47,7 +47,7 @@ def test_renderings_have_units_and_separators():
     lb, used = data["l2"]["lower_bound"], data["l2"]["used"]
     assert f"{used:,} B used of 524,288 B" in text and f"lower bound {lb:,} B" in text
     assert "9,664,000 MAC" in text and "cycles/frame" in text and "frames/s" in text and "ESTIMATE" in text
-    assert "4,400,000 cycles/frame measured" in text and "36,700 B" in text
+    assert "4,400,000 cycles/frame measured" in text and "49,748 B" in text
     for layer in graph.layers:
         assert layer.name in text
     md = render_markdown(data)

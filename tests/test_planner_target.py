@@ -13,7 +13,7 @@ def test_gap8_preset():
     t = load_target()
     assert t["name"] == "gap8" and t["cores"] == 8 and t["double_buffer"] is True
     assert t["l1"]["total_bytes"] == 64000
-    assert t["l1"]["tile_budget_bytes"] == 64000 - 3500 - 7 * 3400 == 36700
+    assert t["l1"]["tile_budget_bytes"] == 64000 - 3500 - 7 * 1536 == 49748
     assert t["l2"]["total_bytes"] == 512 * 1024 and t["l2"]["code_reserve_bytes"] == 64 * 1024
     assert t["l3"] == {"hyperram_bytes": 8 * 2**20, "flash_bytes": 64 * 2**20, "l3_l2_bytes_per_cycle": 0.5,
                        "transfer_setup_cycles": 400}  # the last two: ASSUMPTIONS (gap8.json notes)
@@ -41,12 +41,12 @@ def test_overrides():
     assert t["cores"] == 2 and t["double_buffer"] is False and t["op_point"] == "low"
     assert t["overrides"]["l1"] == "8k"
     # fewer cores need fewer stacks: the default tile budget grows
-    assert load_target("gap8", {"cores": 4})["l1"]["tile_budget_bytes"] == 64000 - 3500 - 3 * 3400
-    assert load_target("gap8", {"l1": None})["l1"]["tile_budget_bytes"] == 36700
+    assert load_target("gap8", {"cores": 4})["l1"]["tile_budget_bytes"] == 64000 - 3500 - 3 * 1536
+    assert load_target("gap8", {"l1": None})["l1"]["tile_budget_bytes"] == 49748
 
 
 @pytest.mark.parametrize("overrides, option", [({"cores": 9}, "--cores"), ({"cores": 0}, "--cores"),
-                                               ({"l1": "40000"}, "--l1"), ({"l2": "64KiB"}, "--l2"),
+                                               ({"l1": "50000"}, "--l1"), ({"l2": "64KiB"}, "--l2"),
                                                ({"op_point": "turbo"}, "--op-point")])
 def test_bad_overrides(overrides, option):
     with pytest.raises(TargetError) as err:

@@ -163,7 +163,11 @@ def parse_output(log: str, graph: IntGraph, n_frames: int, n_cores: int) -> tupl
             cores[frame, layer] = np.array(values[4:]).reshape(n_cores, 3)
             n_perf += 1
         elif fields[1] == "S":
-            stacks.append(int(fields[3]))
+            core, used, size = int(fields[2]), int(fields[3]), int(fields[4])
+            if used >= size:  # its last word written: the stack may have run into the next one
+                raise BuildError(f"GVSoC run: core {core} used all {size:,} B of its stack (the target's "
+                                 f"l1.core_stack_bytes[{core}]); it may have overflowed: give it more")
+            stacks.append(used)
         elif fields[1] == "END":
             done = int(fields[2])
     if done != n_frames or n_out != n_frames * n_layers or n_perf != n_frames * n_layers:

@@ -89,7 +89,7 @@ int d2d_gvsoc_main(void)
     }
     d2d_l1_deinit();
     for (i = 0; i < D2D_N_CORES; i++)
-        d2d_print("D2D S %d %u\n", i, d2d_gvsoc_stack_used(i));
+        d2d_print("D2D S %d %u %u\n", i, d2d_gvsoc_stack_used(i), d2d_gvsoc_stack_bytes(i));
     d2d_print("D2D END %u\n", n_frames);
     return 0;
 }

@@ -28,8 +28,11 @@ d2d_gvsoc_core_perf_t d2d_gvsoc_core_perf(int core);
 void d2d_gvsoc_core_perf_reset(void);
 /* DMA jobs completed before their d2d_dma_wait because all 16 mchan counters were busy. */
 uint32_t d2d_gvsoc_dma_forced_waits(void);
-/* Highest stack use of core `core` so far, in bytes (its stack is painted at boot). */
+/* Highest stack use of core `core` so far, in bytes (its stack is painted at boot), and the
+ * size of its stack: a use equal to the size means the stack's last word was written, so it
+ * may have overflowed into the next core's. */
 uint32_t d2d_gvsoc_stack_used(int core);
+uint32_t d2d_gvsoc_stack_bytes(int core);
 /* Bytes of output: raw, no formatting (for bulk dumps). */
 void d2d_gvsoc_write(const char *s, uint32_t n);
 /* Ends the simulation with `status` (gapy's exit code). */

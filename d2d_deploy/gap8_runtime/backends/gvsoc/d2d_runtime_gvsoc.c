@@ -600,3 +600,8 @@ uint32_t d2d_gvsoc_stack_used(int core)
         p++;
     return (uint32_t)((const uint8_t *)STACK_TOP(core) - (const uint8_t *)p);
 }
+
+uint32_t d2d_gvsoc_stack_bytes(int core)
+{
+    return STACK_TOP(core) - STACK_BOTTOM(core);
+}
