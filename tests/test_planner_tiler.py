@@ -75,6 +75,10 @@ def expected_l1(graph, layer, tiles, target):
     kl = 8 * tc if layer.op in ("conv", "dwconv", "linear", "avgpool") else 0
     in_c_tile = max(t.in_c[1] - t.in_c[0] for t in tiles)
     scratch = kernel_select.scratch_bytes(layer.op, layer.kernel, in_c_tile, target["cores"])
+    if layer.op == "conv" and tuple(layer.kernel) != (1, 1) and cin % 4 == 0 and any(layer.pad):
+        # the copy of a tile's input with its zeros (d2d_pad_hwc): the largest padded input
+        scratch = max((t.in_h[1] - t.in_h[0] + t.pad[0] + t.pad[2]) * (t.in_w[1] - t.in_w[0] + t.pad[1] + t.pad[3])
+                      for t in tiles) * cin
     buffers = 2 if target["double_buffer"] and len(tiles) > 1 else 1
     word = lambda n: (n + 3) // 4 * 4  # noqa: E731  (L1 buffers are word-aligned)
     return buffers * (word(in_b // n_in) * n_in + word(out_b) + word(w_b) + kl) + word(scratch)
@@ -169,8 +173,9 @@ def test_too_big_layer_names_layer_and_bytes():
     g.conv("wide", "input", 8)
     graph = g.build()
     # Smallest tile 1x1x1 (several tiles, so double-buffered): input 3x3x256 = 2,304, output 1
-    # (a 4-byte word), weights 2,304, kappa/lambda 8 -> 2 x 4,620 = 9,240, + the kernel's scratch.
-    scratch = (kernel_select.scratch_bytes("conv", (3, 3), 256, 8) + 3) // 4 * 4
+    # (a 4-byte word), weights 2,304, kappa/lambda 8 -> 2 x 4,620 = 9,240, + the kernel's scratch:
+    # the padded copy of the tile's 3x3x256 input window.
+    scratch = 3 * 3 * 256
     with pytest.raises(BudgetError) as err:
         plan_layer(graph, graph.layer("wide"), load_target("gap8", {"l1": "4k"}))
     msg = str(err.value)
@@ -186,5 +191,6 @@ def test_single_tile_layer_is_not_double_buffered():
     graph = g.build()
     lp = plan_layer(graph, graph.layer("c"), load_target("gap8", {}))
     assert len(lp.tiles) == 1 and lp.l1.buffers == 1
-    # 8x8x8 in + 8x8x8 out + 8x72 weights + 8x8 kappa/lambda, + the kernel's scratch
-    assert lp.l1.total == 512 + 512 + 576 + 64 + (kernel_select.scratch_bytes("conv", (3, 3), 8, 8) + 3) // 4 * 4
+    # 8x8x8 in + 8x8x8 out + 8x72 weights + 8x8 kappa/lambda, + the kernel's scratch: the
+    # input with its padding, 10x10x8
+    assert lp.l1.total == 512 + 512 + 576 + 64 + 10 * 10 * 8

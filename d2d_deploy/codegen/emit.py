@@ -148,6 +148,7 @@ def _layer_context(graph: IntGraph, src: LayerSource, consts: dict[str, ConstArr
                    n_cores: int) -> dict:
     layer = src.layer
     fn = _kernel_function(graph, src)
+    padded = kernel_select.pads_input(layer.op, layer.kernel, graph.in_shape(layer)[2], layer.pad)
     add = {"kappa0": "0", "kappa1": "0", "lambda_": "0"}
     if layer.op == "add":
         add = {"kappa0": c_literal(int(layer.kappa[0])), "kappa1": c_literal(int(layer.kappa2[0])),
@@ -170,7 +171,9 @@ def _layer_context(graph: IntGraph, src: LayerSource, consts: dict[str, ConstArr
         "weight_sym": sym["weight"], "kappa_sym": sym["kappa"], "lambda_sym": sym["lambda"], "lut_sym": sym["lut"],
         "lut_bytes": consts["lut"].nbytes if "lut" in consts else 0, "w_row": src.weight_row, "shift": layer.shift, "lo": layer.out_lo,
         "hi": layer.out_hi, "add": add, "d_max_mm": int(layer.attrs.get("d_max_mm", 0)),
-        "cell_px": int(layer.attrs.get("cell_px", 0)), "kernel_fn": fn, "wrapper": "d2d_call_" + fn[len("d2d_"):],
+        "cell_px": int(layer.attrs.get("cell_px", 0)), "kernel_fn": fn,
+        "wrapper": ("d2d_call_padded_" if padded else "d2d_call_") + fn[len("d2d_"):],
+        "prep": "d2d_call_pad_input" if padded else "NULL",
         "file": f"layer_{src.cid[1:]}.c",
     }
 

@@ -21,7 +21,7 @@ from d2d_deploy.errors import D2DError
 
 TILE_BYTES = 12  # sizeof(d2d_tile_t): 2 x uint32 + 2 x uint16
 SHAPE_BYTES = 60  # sizeof(d2d_tile_shape_t): geom 20 (6 x uint16 + 8 x uint8) + 2 x 5 x uint32
-LAYER_BYTES = 140  # sizeof(d2d_layer_t) on a 32-bit target (ilp32): pointers, L1 layout, constants
+LAYER_BYTES = 144  # sizeof(d2d_layer_t) on a 32-bit target (ilp32): pointers, L1 layout, constants
 SHAPE_BITS = 12
 MAX_SHAPES = 1 << SHAPE_BITS
 

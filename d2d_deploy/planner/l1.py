@@ -45,9 +45,13 @@ def buffer_count(n_tiles, double_buffer: bool):
     return np.where((n_tiles > 1) & double_buffer, 2, 1)
 
 
-def scratch(geom: LayerGeometry, tc, n_cores: int) -> int:
-    """Kernel scratch for the largest tile (kernel_select.py owns the formula)."""
-    return align_l1(kernel_select.scratch_bytes(geom.op, geom.kernel, int(tile_in_channels(geom, tc)), n_cores))
+def scratch(geom: LayerGeometry, th, tw, tc, n_cores: int):
+    """Kernel scratch for the largest tile, th x tw x tc (kernel_select.py owns the formula);
+    elementwise over numpy arrays of tile sizes."""
+    window_h = (th - 1) * geom.stride[0] + geom.kernel[0]
+    window_w = (tw - 1) * geom.stride[1] + geom.kernel[1]
+    return align_l1(kernel_select.scratch_bytes(geom.op, geom.kernel, tile_in_channels(geom, tc), n_cores,
+                                                geom.pad, window_h, window_w))
 
 
 def l1_usage(graph: IntGraph, layer: Layer, tile_shape: tuple[int, int, int], target: dict) -> L1Usage:
@@ -58,5 +62,6 @@ def l1_usage(graph: IntGraph, layer: Layer, tile_shape: tuple[int, int, int], ta
     h, w, c = (axis_options(geom, axis, np.array([size])) for axis, size in enumerate(tile_shape))
     terms = l1_terms(geom, h.in_max[0], w.in_max[0], *tile_shape)
     n_tiles = int(h.n_tiles[0] * w.n_tiles[0] * c.n_tiles[0])
-    return L1Usage(**{k: int(v) for k, v in terms.items()}, scratch_bytes=scratch(geom, tile_shape[2], target["cores"]),
+    return L1Usage(**{k: int(v) for k, v in terms.items()},
+                   scratch_bytes=int(scratch(geom, tile_shape[0], tile_shape[1], tile_shape[2], target["cores"])),
                    buffers=int(buffer_count(n_tiles, target["double_buffer"])))

@@ -34,10 +34,13 @@
  *   conv, otherwise                -> d2d_conv2d_*
  *   dwconv -> d2d_dwconv2d_*; maxpool -> d2d_maxpool_*; avgpool -> d2d_avgpool_*;
  *   add -> d2d_add_<x0>_<x1>; linear -> d2d_linear_*; decode -> d2d_decode_s8.
- * Only decode needs scratch memory (its per-core sums): the convolutions read the input tile in
- * place (direct convolution over the window rows, which are contiguous in HWC) instead of
- * copying im2col columns, and border pixels whose window touches the padding take a
- * bounds-checked path. d2d_deploy/kernel_select.py scratch_bytes() is the one formula.
+ * The convolutions read the input tile in place (direct convolution over the window rows,
+ * which are contiguous in HWC) instead of copying im2col columns, and border pixels whose window
+ * touches the padding take a bounds-checked path. Conv layers with padding and C_in % 4 == 0
+ * (kernel_select.py pads_input) first copy a padded tile's input with its zeros into their
+ * scratch (d2d_pad_hwc, its own fork: the tile loop's prep) and run d2d_conv2d_* on that copy
+ * as an unpadded tile, so that no pixel takes the border path. Scratch memory: that copy, and
+ * decode's per-core sums; d2d_deploy/kernel_select.py scratch_bytes() is the one formula.
  */
 #ifndef D2D_KERNELS_H
 #define D2D_KERNELS_H
@@ -191,6 +194,15 @@ typedef struct d2d_decode_sums {
 
 void d2d_decode_s8(const int8_t *maps, uint32_t h, uint32_t w, const uint8_t *lut, int32_t d_max_mm,
                    int32_t cell_px, d2d_decode_sums_t *sums, int32_t out[4], int core_id, int n_cores);
+
+/* ---- d2d_pad_hwc: a tile's input with its zero padding -----------------------------------
+ * in: [in_h][in_w][in_c] bytes (g's unpadded input tile), out: [pad_top + in_h + pad_bottom]
+ * [pad_left + in_w + pad_right][in_c] bytes, the input at row pad_top, column pad_left and 0
+ * elsewhere (the zero of uint8 and of int8 alike). in_c a multiple of 4, both buffers 4-byte
+ * aligned (it moves words). Work split: the output rows in contiguous runs (d2d_split); the
+ * cores write disjoint rows, so the call needs no barrier, but the kernel that reads `out`
+ * must run after every core's call (the tile loop forks it apart). */
+void d2d_pad_hwc(const d2d_tile_geom_t *g, const uint8_t *in, uint8_t *out, int core_id, int n_cores);
 
 #ifdef __cplusplus
 }

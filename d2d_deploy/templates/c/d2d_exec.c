@@ -140,6 +140,11 @@ static void call_setup(d2d_call_t *call, const d2d_layer_t *L, const d2d_tile_t 
     call->scratch = l1 + L->l1_scratch;
 }
 
+static int tile_padded(const d2d_tile_geom_t *g)
+{
+    return (g->pad_top | g->pad_left | g->pad_bottom | g->pad_right) != 0;
+}
+
 /* A tile as the loop uses it: its entry and its shape copied out of the layer's tables. */
 typedef struct d2d_staged {
     d2d_tile_t t;
@@ -206,6 +211,8 @@ int d2d_exec_tiles(const d2d_layer_t *L, uint8_t *const *tensors, uint32_t first
             store_off = cur->t.xout_off;
         }
         t0 = d2d_perf_read();
+        if (L->prep != NULL && tile_padded(&cur->s.g)) /* its own fork: every core's copy before any reads it */
+            d2d_team_fork(L->n_cores, L->prep, &call);
         d2d_team_fork(L->n_cores, L->kernel, &call);
         perf->kernel += d2d_perf_read() - t0;
         d2d_dma_kick(); /* what the kernel did not start (a core 0 without work) */
@@ -252,6 +259,44 @@ D2D_CALL_CONV(d2d_call_conv2d_c1_u8_s8, d2d_conv2d_c1_u8_s8, uint8_t)
 D2D_CALL_CONV(d2d_call_conv2d_c1_s8_s8, d2d_conv2d_c1_s8_s8, int8_t)
 D2D_CALL_CONV(d2d_call_dwconv2d_u8_s8, d2d_dwconv2d_u8_s8, uint8_t)
 D2D_CALL_CONV(d2d_call_dwconv2d_s8_s8, d2d_dwconv2d_s8_s8, int8_t)
+
+void d2d_call_pad_input(void *arg)
+{
+    const d2d_call_t *c = (const d2d_call_t *)arg;
+    d2d_pad_hwc(c->g, (const uint8_t *)c->x0, (uint8_t *)c->scratch, d2d_core_id(), d2d_n_cores());
+}
+
+/* The input a padded conv's kernel reads, *x, and its geometry: on a tile with padding the
+ * prep's copy (the same windows, none of them clipped; *buf holds its geometry). */
+#if defined(__GNUC__)
+__attribute__((noinline)) /* one copy for both wrappers: the code reserve in L2 is tight */
+#endif
+static const d2d_tile_geom_t *padded_input(const d2d_call_t *c, d2d_tile_geom_t *buf, const void **x)
+{
+    const d2d_tile_geom_t *g = c->g;
+    *x = c->x0;
+    if (!tile_padded(g))
+        return g;
+    *buf = *g;
+    buf->in_h = (uint16_t)(g->in_h + g->pad_top + g->pad_bottom);
+    buf->in_w = (uint16_t)(g->in_w + g->pad_left + g->pad_right);
+    buf->pad_top = buf->pad_left = buf->pad_bottom = buf->pad_right = 0;
+    *x = c->scratch;
+    return buf;
+}
+
+#define D2D_CALL_PADDED_CONV(name, kernel, intype)                                               \
+    void name(void *arg)                                                                         \
+    {                                                                                            \
+        const d2d_call_t *c = (const d2d_call_t *)arg;                                           \
+        d2d_tile_geom_t buf;                                                                     \
+        const void *x;                                                                           \
+        const d2d_tile_geom_t *g = padded_input(c, &buf, &x);                                    \
+        kernel(g, (const intype *)x, c->w, &c->rq, c->y, d2d_core_id(), d2d_n_cores());          \
+    }
+
+D2D_CALL_PADDED_CONV(d2d_call_padded_conv2d_u8_s8, d2d_conv2d_u8_s8, uint8_t)
+D2D_CALL_PADDED_CONV(d2d_call_padded_conv2d_s8_s8, d2d_conv2d_s8_s8, int8_t)
 
 /* For the wrappers of kernels that do not start the tile's transfers themselves. */
 static void kick_on_master(void)

@@ -78,6 +78,8 @@ typedef struct d2d_layer {
     d2d_add_params_t add;     /* add only */
     int32_t d_max_mm, cell_px; /* decode only */
     void (*kernel)(void *call); /* d2d_call_* wrapper, forked on n_cores */
+    void (*prep)(void *call);   /* forked before kernel on a tile with padding (NULL: none):
+                                   d2d_call_pad_input for a d2d_call_padded_* kernel */
 } d2d_layer_t;
 
 /* What a kernel wrapper receives (same for every core of the fork). */
@@ -126,5 +128,11 @@ void d2d_call_add_s8_s8(void *call);
 void d2d_call_linear_u8_s8(void *call);
 void d2d_call_linear_s8_s8(void *call);
 void d2d_call_decode_s8(void *call);
+/* Conv layers that pad their input (kernel_select.py pads_input): the prep copies a padded
+ * tile's input with its zeros into the scratch (d2d_pad_hwc); the kernel wrapper then runs
+ * d2d_conv2d_* on that copy as an unpadded tile (on a tile without padding: on the input). */
+void d2d_call_pad_input(void *call);
+void d2d_call_padded_conv2d_u8_s8(void *call);
+void d2d_call_padded_conv2d_s8_s8(void *call);
 
 #endif /* D2D_EXEC_H */
