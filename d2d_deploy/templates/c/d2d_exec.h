@@ -6,7 +6,8 @@
  *   load tile 0; for each tile i: wait for tile i's loads, wait for the store that last
  *   used tile i's output slot; double-buffered: start the prefetch of tile i+1 and the store
  *   of tile i-1, compute tile i on n_cores (the transfers run meanwhile); single-buffered:
- *   compute tile i, start storing tile i, start loading tile i+1.
+ *   compute tile i, start storing tile i, start loading tile i+1. A layer with a prep (the
+ *   convs that pad their input) forks it before the compute of each tile with padding.
  * A tile loads its input / weights only when its flags say so: slots already holding the
  * right data are reused (the planner's DMA reuse rule).
  */
