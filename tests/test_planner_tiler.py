@@ -75,7 +75,7 @@ def expected_l1(graph, layer, tiles, target):
     kl = 8 * tc if layer.op in ("conv", "dwconv", "linear", "avgpool") else 0
     in_c_tile = max(t.in_c[1] - t.in_c[0] for t in tiles)
     scratch = kernel_select.scratch_bytes(layer.op, layer.kernel, in_c_tile, target["cores"])
-    if layer.op == "conv" and tuple(layer.kernel) != (1, 1) and cin % 4 == 0 and any(layer.pad):
+    if kernel_select.pads_input(layer.op, layer.kernel, cin, layer.pad):
         # the copy of a tile's input with its zeros (d2d_pad_hwc): the largest padded input
         scratch = max((t.in_h[1] - t.in_h[0] + t.pad[0] + t.pad[2]) * (t.in_w[1] - t.in_w[0] + t.pad[1] + t.pad[3])
                       for t in tiles) * cin

@@ -30,9 +30,10 @@ loop's cost that instruction counts miss. The kernel model:
   except a last group of 3 channels with Cin % 4 == 0, which runs 3 channels x 4 pixels a block.
   Pixels whose window the padding clips run through the same blocked loop on shorter row
   segments and are costed as interior pixels; in the layers that pad their input
-  (kernel_select.pads_input) they are interior pixels of the padded copy, which costs
-  PAD_WORD cycles per word of the tile's input window on the slowest core's share of its rows
-  and a fork (TILE_OVH).
+  (kernel_select.pads_input) they are interior pixels of the padded copy, which costs a fork
+  (TILE_OVH) and PAD_WORD cycles per word of the slowest core's share of the tile's input
+  window, counted as ceil(rows / cores) whole rows (d2d_pad_hwc splits the words evenly, so
+  its share is at most that).
 - Single-input-channel 3x3 stride-1 conv (FCNN layer 1): output rows split over cores; pixels
   in pairs, one (unaligned) word per window row serving both against the packed weight rows
   and their copies moved up a lane; passes through a hardware loop over the channels. A core's
@@ -196,7 +197,7 @@ def tile_compute_cycles(geom: LayerGeometry, th, tw, tc, cores: int):
     elif geom.op == "conv":
         work = _conv_tile(geom, th, tw, tc, cores)
         if kernel_select.pads_input(geom.op, geom.kernel, geom.in_shape[2], geom.pad):
-            window_h, window_w = (th - 1) * geom.stride[0] + kh, (tw - 1) * geom.stride[1] + kw
+            window_h, window_w = geom.window(th, tw)
             work = work + _ceil_div(window_h, cores) * window_w * geom.in_shape[2] // 4 * PAD_WORD + TILE_OVH
     elif geom.op == "dwconv":
         work = rows * (tw * tc * (kh * kw * DW_MAC + REQUANT) + ROW_OVH)

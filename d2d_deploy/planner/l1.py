@@ -48,8 +48,7 @@ def buffer_count(n_tiles, double_buffer: bool):
 def scratch(geom: LayerGeometry, th, tw, tc, n_cores: int):
     """Kernel scratch for the largest tile, th x tw x tc (kernel_select.py owns the formula);
     elementwise over numpy arrays of tile sizes."""
-    window_h = (th - 1) * geom.stride[0] + geom.kernel[0]
-    window_w = (tw - 1) * geom.stride[1] + geom.kernel[1]
+    window_h, window_w = geom.window(th, tw)
     return align_l1(kernel_select.scratch_bytes(geom.op, geom.kernel, tile_in_channels(geom, tc), n_cores,
                                                 geom.pad, window_h, window_w))
 

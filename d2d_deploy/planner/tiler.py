@@ -61,6 +61,11 @@ class LayerGeometry:
     def macs_per_output(self) -> int:
         return weights_per_channel(self.op, self.kernel, self.in_shape)
 
+    def window(self, th, tw):
+        """Input rows and columns the windows of a th x tw output tile span, padding included
+        (elementwise over numpy arrays)."""
+        return (th - 1) * self.stride[0] + self.kernel[0], (tw - 1) * self.stride[1] + self.kernel[1]
+
 
 def layer_geometry(graph: IntGraph, layer: Layer) -> LayerGeometry:
     """Extract and check a layer's geometry; an inconsistent or unknown layer is an error."""
