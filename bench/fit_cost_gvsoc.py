@@ -3,8 +3,8 @@
 Runs fitting sets of graphs (FCNN-shaped at other sizes/widths, and tests/random_graphs.py
 kinds, some planned with a small L1 so that every kernel path has layers of many tiles) on
 GVSoC through `verify --backend gvsoc`'s code path. Over the conv layers of FIT it fits measured
-cycles = a[path] * kernel-model compute cycles + b[path] * tiles + c + d * exposed DMA cycles, one
-scale and one cost per tile per kernel path (planner/cost.py conv_path: plane, simd, scalar); over the
+cycles = a[path] * kernel-model compute cycles + b[path] * tiles + c + d * exposed DMA cycles
++ e * clipped-window items (planner/cost.py clipped_window_items), one scale and one cost per tile per kernel path (planner/cost.py conv_path: plane, simd, scalar); over the
 other layers of FIT and OP_FIT (dwconv, pools, add, linear, decode) measured - d * exposed DMA
 = a[op] * kernel-model compute cycles + b' * tiles + c', one scale per op. Least squares (no
 coefficient below 0) on the relative error (each row divided by its measurement, so small
@@ -59,6 +59,11 @@ FIT += [(f"{kind} l1 12k", lambda kind=kind: testing.random_graph(kind, seed=30)
 OP_FIT = [(kind, lambda kind=kind, seed=seed: testing.random_graph(kind, seed=seed), {})  # their conv layers are not used
           for kind, seed in (("dwconv", 16), ("maxpool", 17), ("avgpool", 18), ("global_avgpool", 19),
                              ("add", 20), ("linear", 21), ("decode", 22))]
+# The same planned at a 4 kB tile budget (3-6 tiles a layer), so that the op fit sees layers of
+# several tiles whatever the calibration plans at the default L1: with one-tile layers only, a
+# cost per tile and a cost per layer trade off, and successive fits alternated between the two.
+OP_FIT += [(f"{kind} l1 4k", lambda kind=kind: testing.random_graph(kind, seed=31), {"l1": 4000})
+           for kind in ("maxpool", "avgpool", "linear")]
 HELD_OUT = [("fcnn 160px w1 (the FCNN's shapes)", lambda: testing.fcnn_like_graph(seed=0), {}),
             ("conv5x5", lambda: testing.random_graph("conv5x5", seed=14), {}),
             ("int8_act", lambda: testing.random_graph("int8_act", seed=15), {})]
@@ -83,6 +88,7 @@ def measure(name: str, graph, tmp: Path, overrides: dict) -> list[dict]:
                      / fit["dma_scale"],
                      "path": cost.conv_path(geom) if m["op"] == "conv" else m["op"],
                      "est_cycles": lp.est["cycles"], "model_compute_cycles": lp.est["model_compute_cycles"],
+                     "clipped_items": cost.clipped_window_items(geom),
                      "tiles": len(lp.tiles), "measured_cycles": m["cycles"], "fork_cycles": m["fork_cycles"],
                      "dma_wait_cycles": m["dma_wait_cycles"]})
     return rows
@@ -99,7 +105,7 @@ def write_fit(conv: np.ndarray, ops: np.ndarray, n_conv: int, n_ops: int) -> Pat
                      "gap8_revc; held-out error printed by the same script",
            "conv_scale": {p: round(float(a), 3) for p, a in zip(cost.CONV_PATHS, conv)},
            "conv_per_tile_cycles": {p: int(round(float(b))) for p, b in zip(cost.CONV_PATHS, conv[3:6])},
-           "conv_per_layer_cycles": int(round(float(conv[6]))),
+           "conv_per_layer_cycles": int(round(float(conv[6]))), "conv_border_cycles": round(float(conv[8]), 1),
            "op_scale": {op: round(float(a), 3) for op, a in zip(cost.OTHER_OPS, ops)},
            "op_per_tile_cycles": int(round(float(ops[-2]))), "op_per_layer_cycles": int(round(float(ops[-1]))),
            "dma_scale": round(float(conv[7]), 3)}
@@ -124,7 +130,7 @@ def fit_nonnegative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def conv_features(r: dict) -> list[float]:
     return ([r["model_compute_cycles"] * (r["path"] == p) for p in cost.CONV_PATHS]
-            + [r["tiles"] * (r["path"] == p) for p in cost.CONV_PATHS] + [1.0, r["dma_exposed_cycles"]])
+            + [r["tiles"] * (r["path"] == p) for p in cost.CONV_PATHS] + [1.0, r["dma_exposed_cycles"], r["clipped_items"]])
 
 
 def op_features(r: dict) -> list[float]:
@@ -165,7 +171,7 @@ def main() -> int:
     tiles = " / ".join(f"{p} {b:,.0f}" for p, b in zip(cost.CONV_PATHS, conv[3:6]))
     print(f"GVSoC gap8_revc cycles = [{scales}] x kernel-model compute cycles (by conv path) + "
           f"[{tiles}] x tiles (by conv path) + {conv[6]:,.0f} + {dma_scale:.3f} x exposed DMA cycles "
-          "(at the target's dma.* rates)")
+          f"(at the target's dma.* rates) + {conv[8]:.1f} x clipped-window items (pixel x 4-channel group)")
     print(f"and on {len(other_rows)} other layers of those graphs and of: {', '.join(n for n, _, _ in OP_FIT)}")
     op_scales = " / ".join(f"{op} {a:.3f}" for op, a in zip(cost.OTHER_OPS, ops))
     print(f"GVSoC gap8_revc cycles = [{op_scales}] x kernel-model compute cycles (by op) + "
@@ -175,7 +181,7 @@ def main() -> int:
     print(f"{'set':<9}{'graph':<36}{'layer':<12}{'op':<9}{'measured':>11}{'estimate':>11}{'err':>8}{'fitted':>11}{'err':>8}")
     result = {"conv_coef": {**{f"scale_{p}": a for p, a in zip(cost.CONV_PATHS, conv)},
                             **{f"per_tile_{p}": b for p, b in zip(cost.CONV_PATHS, conv[3:6])},
-                            "per_layer": conv[6], "dma_scale": dma_scale},
+                            "per_layer": conv[6], "dma_scale": dma_scale, "per_clipped_item": conv[8]},
               "op_coef": {**{f"scale_{op}": a for op, a in zip(cost.OTHER_OPS, ops)}, "per_tile": ops[-2],
                           "per_layer": ops[-1]},
               "rows": []}

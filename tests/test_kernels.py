@@ -374,7 +374,7 @@ def host_drivers(tmp_path_factory) -> dict[str, Path]:
     tmp = tmp_path_factory.mktemp("kernels_host")
     sources = runtime_build.runtime_sources("host") + [HARNESS / "kernel_driver.c"]
     simd = [p for p in sources if "D2D_USE_XPULP" in p.read_text()]
-    assert {p.name for p in simd} == {"d2d_conv.c", "d2d_conv_plane.c", "d2d_linear.c"}, "Xpulp paths moved: update this test"
+    assert {p.name for p in simd} == {"d2d_conv.c", "d2d_conv_plane.c", "d2d_linear.c", "d2d_pad.c"}, "Xpulp paths moved: update this test"
     objects = compile_objects("gcc", [(p, XPULP_FLAGS, tmp / "xpulp" / f"{p.stem}.o") for p in simd]
                               + [(p, HOST_FLAGS, tmp / "portable" / f"{p.stem}.o") for p in sources])
     xpulp, portable = objects[:len(simd)], objects[len(simd):]

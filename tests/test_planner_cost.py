@@ -23,23 +23,23 @@ def test_pinned_fcnn_conv2_full_layer_tile():
     # Rows of 80 pixels: 20 blocks, no tail; 80 x 20 blocks x 2 groups = 3,200 items / 8 cores =
     # 400 x 533 = 213,200, + 1,600 blocks / 8 = 200 x 28 = 5,600: 218,800. conv2 is padded, so
     # its input is copied with its zeros first: a window of (80 - 1) x 2 + 3 = 161 x 161 pixels
-    # x 8 bytes, a core's 21 of the 161 rows = 21 x 322 words x 5 cycles = 33,810, + 300 for
-    # that fork: 252,910; x 1.10 TCDM contention + 300 tile overhead = 278,501.
+    # x 8 bytes, a core's 21 of the 161 rows = 21 x 322 words x 2 cycles = 13,524, + 300 for
+    # that fork: 232,624; x 1.10 TCDM contention + 300 tile overhead = 256,186.4.
     g = geom_of(fcnn_graph(), "conv2")
-    assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(278_501)
+    assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(256_186.4)
     # on one core: no contention, all 3,200 items and 1,600 blocks, all 161 rows of the copy
-    assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(3200 * 533 + 1600 * 28 + 161 * 322 * 5 + 300
+    assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(3200 * 533 + 1600 * 28 + 161 * 322 * 2 + 300
                                                                       + 300)
     # a row of 42 pixels: 10 blocks of 4 and one more on its last 4 pixels (overlapping the
     # 10th): 10 rows x 11 blocks x 2 groups = 220 items / 8 = 28 x 533; 110 blocks / 8 = 14 x 28;
     # the copy: 21 rows (3 on the slowest core) of 85 pixels (170 words); x 1.10 + 300. 41
     # pixels: the same 11 blocks a row, rows of 83 pixels; 5 pixels: 2 blocks a row, 17 rows
     # of 11 pixels.
-    assert cost.tile_compute_cycles(g, 10, 42, 8, 8) == pytest.approx(1.10 * (28 * 533 + 14 * 28 + 3 * 170 * 5 + 300)
+    assert cost.tile_compute_cycles(g, 10, 42, 8, 8) == pytest.approx(1.10 * (28 * 533 + 14 * 28 + 3 * 170 * 2 + 300)
                                                                       + 300)
-    assert cost.tile_compute_cycles(g, 10, 41, 8, 8) == pytest.approx(1.10 * (28 * 533 + 14 * 28 + 3 * 166 * 5 + 300)
+    assert cost.tile_compute_cycles(g, 10, 41, 8, 8) == pytest.approx(1.10 * (28 * 533 + 14 * 28 + 3 * 166 * 2 + 300)
                                                                       + 300)
-    assert cost.tile_compute_cycles(g, 8, 5, 8, 8) == pytest.approx(1.10 * (4 * 533 + 2 * 28 + 3 * 22 * 5 + 300) + 300)
+    assert cost.tile_compute_cycles(g, 8, 5, 8, 8) == pytest.approx(1.10 * (4 * 533 + 2 * 28 + 3 * 22 * 2 + 300) + 300)
 
 
 def test_pinned_fcnn_conv5_full_layer_tile():
@@ -114,7 +114,7 @@ def test_calibration_scales_the_kernel_model_per_conv_path_and_per_op():
     base = {k: v for k, v in load_target("gap8", {"double_buffer": False}).items() if k != "cost_fit"}
     op_scale = {op: 7.0 for op in cost.OTHER_OPS} | {"maxpool": 4.0}
     fitted = {**base, "cost_fit": {"conv_scale": {"plane": 3.0, "simd": 2.0, "scalar": 5.0},
-                                   "conv_per_tile_cycles": {"plane": 400, "simd": 100, "scalar": 900}, "conv_per_layer_cycles": 50,
+                                   "conv_per_tile_cycles": {"plane": 400, "simd": 100, "scalar": 900}, "conv_per_layer_cycles": 50, "conv_border_cycles": 0,
                                    "op_scale": op_scale, "op_per_tile_cycles": 30, "op_per_layer_cycles": 20,
                                    "dma_scale": 3.0}}
     g = GraphBuilder("calib", (20, 20, 8))
@@ -134,6 +134,29 @@ def test_calibration_scales_the_kernel_model_per_conv_path_and_per_op():
     pool_model = pool.est["compute_cycles"]
     assert pool_fit.est["compute_cycles"] == pytest.approx(4.0 * pool_model + 30, abs=1)  # maxpool's scale
     assert pool_fit.est["cycles"] == pytest.approx(20 + 4.0 * pool_model + 30 + 3.0 * pool.est["dma_cycles"], abs=1)
+
+
+def test_clipped_window_items_count_the_border_the_kernel_walks_itself():
+    def items(in_shape, cout, k=3, s=1, p=None):
+        g = GraphBuilder("border", in_shape)
+        g.conv("c", "input", cout, k=k, s=s, p=p)
+        return cost.clipped_window_items(layer_geometry(g.build(), g.layers[0]))
+
+    # 3x3 s1 pad 1 on 5x5: the inner 3x3 outputs are whole windows, the other 16 clipped; C_out 6
+    # is 2 channel groups
+    assert items((5, 5, 3), 6) == 16 * 2
+    # 3x3 s2 pad 1 on 9x13 -> 5x7: rows 1..3 and columns 1..5 are inside (row 4 reads input row
+    # 9, the padding): 35 - 3 x 5 = 20 outputs, one group
+    assert items((9, 13, 3), 4, s=2) == 20
+    assert items((5, 5, 3), 6, p=(0, 0, 0, 0)) == 0  # no padding
+    assert items((5, 5, 8), 6) == 0  # C_in % 4 == 0: the input is copied with its zeros (pads_input)
+    assert items((5, 5, 1), 6) == 0  # the plane path
+    fitted = load_target("gap8", {})
+    fitted["cost_fit"] = {**fitted["cost_fit"], "conv_border_cycles": 10.0}
+    g = GraphBuilder("border", (5, 5, 3))
+    g.conv("c", "input", 6)
+    geom = layer_geometry(g.build(), g.layers[0])
+    assert cost.calibration(geom, fitted)["per_layer_cycles"] == fitted["cost_fit"]["conv_per_layer_cycles"] + 320
 
 
 def test_conv_path_names_the_kernel_loop():

@@ -70,8 +70,9 @@ one for the other ops), replaces
 LAYER_OVH by a fitted cost per layer (one pair for conv, one for the other ops) and scales the
 DMA cycles by a fitted factor (the target's dma.* figures are assumptions; GVSoC's cluster
 reaches L2 at 4 B/cycle).
-Not modelled: the per-class setup of clipped border windows, instruction-cache misses (except
-as the calibration absorbs them), the FC side (camera, frame hand-over, cluster start-up) and L3 traffic; DMA rates are in cluster
+The clipped border windows of the convs that do not pad their input are costed as interior
+pixels by the kernel model and priced per (pixel, 4-channel group) by the calibration
+(clipped_window_items). Not modelled: instruction-cache misses (except as the calibration absorbs them), the FC side (camera, frame hand-over, cluster start-up) and L3 traffic; DMA rates are in cluster
 cycles whatever the FC/cluster clock ratio. fps = cluster clock / estimated cycles per frame.
 Functions are elementwise over numpy arrays (the planner's search evaluates many tilings).
 """
@@ -98,7 +99,7 @@ CONV4_STORE = 3  # per pixel of a 4x4 block and group: pv.packhi.b, pv.packlo.b,
 GROUP4_OVH = 24  # per 4x4 block and group: 8 kappa/lambda loads, 6 loads + 2 adds after the window, 2 loads + 2 stores of pointers, loop
 BLOCK4_OVH = 28  # per 4x4 block: the move to the next block (19) and a share of the per-row call
 REQUANT = 5  # other kernels: mul, add, shift, clamp, store
-PAD_WORD = 5  # d2d_pad_hwc, per word of the padded copy: memcpy's word loop (load, store, 2 adds, branch)
+PAD_WORD = 2  # d2d_pad_hwc, per word of the padded copy: d2d_copy_words' hardware loop (a load, a store)
 C1_CHUNK = 16  # D2D_C1_CHUNK in gap8_runtime/src/d2d_conv_plane.c: output channels per record set
 C1_GROUP_PASS = 92  # single-input-channel 3x3, per channel of a 3-row x 4-pixel pass: 8 loads + 36 sdotp + 12 x (mul, p.addN, p.clipu, p.sb)
 C1_GROUP_PASS_OVH = 38  # per such pass: its 10 row words (unaligned loads), 5 row pointers, constants reloaded, loop
@@ -250,6 +251,28 @@ def conv_path(geom: LayerGeometry) -> str:
 OTHER_OPS = ("dwconv", "maxpool", "avgpool", "add", "linear", "decode")  # one calibration scale each
 
 
+def _unclipped(n_out: int, n_in: int, kernel: int, stride: int, pad_lo: int) -> int:
+    """Outputs along one axis whose window lies inside the input (first o*stride - pad_lo >= 0)."""
+    first = _ceil_div(pad_lo, stride)
+    last = min(n_out - 1, (n_in + pad_lo - kernel) // stride)
+    return max(0, last - first + 1)
+
+
+def clipped_window_items(geom: LayerGeometry) -> int:
+    """(output pixel, 4-channel group) items whose window the padding clips, on the conv layers
+    whose kernel clips them itself: not the plane path (its own edge handling) and not a layer
+    that pads its input (kernel_select.pads_input: no window of its copy is clipped). The kernel
+    model costs them as interior pixels; the calibration prices each item's extra work (the
+    border walk's per-class setup and shorter row segments: conv_border_cycles)."""
+    if (geom.op != "conv" or not any(geom.pad) or uses_plane(geom)
+            or kernel_select.pads_input(geom.op, geom.kernel, geom.in_shape[2], geom.pad)):
+        return 0
+    (h_in, w_in, _), (h_out, w_out, c_out) = geom.in_shape, geom.out_shape
+    inside = (_unclipped(h_out, h_in, geom.kernel[0], geom.stride[0], geom.pad[0])
+              * _unclipped(w_out, w_in, geom.kernel[1], geom.stride[1], geom.pad[1]))
+    return (h_out * w_out - inside) * _ceil_div(c_out, 4)
+
+
 def calibration(geom: LayerGeometry, target: dict) -> dict:
     """The target's fit of this layer's kernel model to GVSoC (target["cost_fit"]), or the identity.
 
@@ -258,8 +281,8 @@ def calibration(geom: LayerGeometry, target: dict) -> dict:
     cycles (dma_cycles, from the target's assumed dma.* figures) are multiplied by dma_scale.
     A conv layer takes its conv path's scale (conv_scale) and cost per tile (conv_per_tile_cycles:
     each path runs its own code once per tile, so each refills the instruction cache differently)
-    and the conv cost per layer; every other op its own scale (op_scale) and the costs per tile
-    and layer fitted on those ops.
+    and the conv cost per layer, plus conv_border_cycles per clipped_window_items; every other op
+    its own scale (op_scale) and the costs per tile and layer fitted on those ops.
     """
     fit = target.get("cost_fit")
     if fit is None:
@@ -267,7 +290,8 @@ def calibration(geom: LayerGeometry, target: dict) -> dict:
     if geom.op == "conv":
         path = conv_path(geom)
         return {"scale": fit["conv_scale"][path], "per_tile_cycles": fit["conv_per_tile_cycles"][path],
-                "per_layer_cycles": fit["conv_per_layer_cycles"], "dma_scale": fit["dma_scale"]}
+                "per_layer_cycles": fit["conv_per_layer_cycles"] + fit["conv_border_cycles"] * clipped_window_items(geom),
+                "dma_scale": fit["dma_scale"]}
     return {"scale": fit["op_scale"][geom.op], "per_tile_cycles": fit["op_per_tile_cycles"],
             "per_layer_cycles": fit["op_per_layer_cycles"], "dma_scale": fit["dma_scale"]}
 

@@ -102,7 +102,7 @@ def _check_cost_fit(fit, source: str) -> None:
     checks = [(f"conv_scale.{p}", number(field("conv_scale"), p)) for p in CONV_PATHS]
     checks += [(f"op_scale.{op}", number(field("op_scale"), op)) for op in OTHER_OPS]
     checks += [(f"conv_per_tile_cycles.{p}", number(field("conv_per_tile_cycles"), p)) for p in CONV_PATHS]
-    checks += [(key, number(fit, key)) for key in ("conv_per_layer_cycles",
+    checks += [(key, number(fit, key)) for key in ("conv_per_layer_cycles", "conv_border_cycles",
                                                    "op_per_tile_cycles", "op_per_layer_cycles", "dma_scale")]
     for name, ok in checks:
         if not ok:

@@ -1,5 +1,15 @@
 /* d2d_pad_hwc (d2d_kernels.h): the zero-padded copy of a conv tile's input, in words. */
+#include <string.h>
+
 #include "d2d_kernels_internal.h"
+
+#ifdef D2D_USE_XPULP /* the hardware loops of d2d_xpulp.h */
+#define COPY_WORDS(d, s, n) d2d_copy_words((d), (s), (n))
+#define ZERO_WORDS(d, n) d2d_zero_words((d), (n))
+#else
+#define COPY_WORDS(d, s, n) memcpy((d), (s), 4u * (uint32_t)(n))
+#define ZERO_WORDS(d, n) memset((d), 0, 4u * (uint32_t)(n))
+#endif
 
 void d2d_pad_hwc(const d2d_tile_geom_t *g, const uint8_t *in, uint8_t *out, int core_id, int n_cores)
 {
@@ -18,16 +28,15 @@ void d2d_pad_hwc(const d2d_tile_geom_t *g, const uint8_t *in, uint8_t *out, int 
         uint32_t *d = o + r * out_row;
         int32_t i = c;
         if (src >= 0 && src < g->in_h) {
-            const uint32_t *s = x + src * row; /* s[j]: word left + j of the row */
+            /* [c, a): left padding, [a, b): the row's words, [b, c_end): right padding */
             const int32_t a0 = c > left ? c : left, a = a0 < c_end ? a0 : c_end;
             const int32_t b = c_end < left + row ? c_end : left + row;
-            for (; i < a; i++) /* the left padding */
-                d[i] = 0;
-            for (; i < b; i++)
-                d[i] = s[i - left];
+            ZERO_WORDS(d + c, a - c);
+            if (b > a)
+                COPY_WORDS(d + a, x + src * row + (a - left), b - a);
+            i = b > a ? b : a;
         }
-        for (; i < c_end; i++) /* the right padding, or a padding row */
-            d[i] = 0;
+        ZERO_WORDS(d + i, c_end - i); /* the right padding, or a padding row */
         k += c_end - c;
         r++;
         c = 0;
