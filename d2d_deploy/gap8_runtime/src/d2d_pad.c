@@ -1,14 +1,23 @@
 /* d2d_pad_hwc (d2d_kernels.h): the zero-padded copy of a conv tile's input, in words. */
-#include <string.h>
-
 #include "d2d_kernels_internal.h"
 
 #ifdef D2D_USE_XPULP /* the hardware loops of d2d_xpulp.h */
 #define COPY_WORDS(d, s, n) d2d_copy_words((d), (s), (n))
 #define ZERO_WORDS(d, n) d2d_zero_words((d), (n))
 #else
-#define COPY_WORDS(d, s, n) memcpy((d), (s), 4u * (uint32_t)(n))
-#define ZERO_WORDS(d, n) memset((d), 0, 4u * (uint32_t)(n))
+#define COPY_WORDS(d, s, n) copy_words((d), (s), (n))
+#define ZERO_WORDS(d, n) zero_words((d), (n))
+static void copy_words(uint32_t *d, const uint32_t *s, int32_t n)
+{
+    for (int32_t i = 0; i < n; i++)
+        d[i] = s[i];
+}
+
+static void zero_words(uint32_t *d, int32_t n)
+{
+    for (int32_t i = 0; i < n; i++)
+        d[i] = 0;
+}
 #endif
 
 void d2d_pad_hwc(const d2d_tile_geom_t *g, const uint8_t *in, uint8_t *out, int core_id, int n_cores)
