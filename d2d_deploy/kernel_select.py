@@ -2,16 +2,17 @@
 
 `kernel_function` is the one rule mapping a layer to its C function (codegen emits that name;
 gap8_runtime/include/d2d_kernels.h documents the same rule). `pads_input` says which conv
-layers have their padded tiles' input copied with its zeros before the kernel runs
-(d2d_pad_hwc, forked by the tile loop; the kernel then reads the copy as an unpadded tile, so
-no window is clipped and the border code, about 3.6x slower per pixel and 2.5 KB of the 4 KiB
-instruction cache, never runs: GVSoC gap8_revc, the FCNN's conv2-conv4 spent 18-20 % of their
-cycles on the 5-19 % of their pixels that are border pixels). `scratch_bytes` is what the
-planner budgets on top of a layer's tile buffers: that padded copy (one, the largest tile's
-input window: (th - 1) * sh + kh rows of (tw - 1) * sw + kw pixels), decode's per-core sums
-(one d2d_decode_sums_t per core, which the last core adds up), 0 for every other kernel: the
-convolutions read the input tile in place (direct convolution over the HWC window rows, no
-im2col copy) and pooling, add and linear need no work memory.
+layers have a padded tile's input landed in L1 with room for its padding, which is then zeroed
+before the kernel runs (the tile loop's DMA and d2d_zero_pad_hwc, its prep fork; the kernel
+reads it as an unpadded tile, so no window is clipped and the border code, about 3.6x slower per
+pixel and 2.5 KB of the 4 KiB instruction cache, never runs: GVSoC gap8_revc, the FCNN's
+conv2-conv4 spent 18-20 % of their cycles on the 5-19 % of their pixels that are border
+pixels); their input buffer is the largest tile's padded window, (th - 1) * sh + kh rows of
+(tw - 1) * sw + kw pixels (planner/l1.py). `scratch_bytes` is what the planner budgets on top
+of a layer's tile buffers: decode's per-core sums (one d2d_decode_sums_t per core, which the
+last core adds up), 0 for every other kernel: the convolutions read the input tile in place
+(direct convolution over the HWC window rows, no im2col copy) and pooling, add and linear need
+no work memory.
 How the runtime is located and built: d2d_deploy/runtime_build.py.
 """
 from __future__ import annotations
@@ -56,15 +57,12 @@ def kernel_function(op: str, kernel: tuple[int, int], in_c: int, in_dtypes: list
 
 
 def pads_input(op: str, kernel: tuple[int, int], in_c: int, pad: tuple[int, int, int, int]) -> bool:
-    """Conv layers with padding whose input rows are whole words (d2d_pad_hwc copies words)."""
+    """Conv layers with padding whose input rows are whole words (d2d_zero_pad_hwc stores words)."""
     return op == "conv" and tuple(kernel) != (1, 1) and in_c % 4 == 0 and any(pad)
 
 
-def scratch_bytes(op: str, kernel: tuple[int, int], in_c: int, n_cores: int, pad=(0, 0, 0, 0),
-                  window_h=0, window_w=0):
-    """Scratch bytes for one layer's kernel call (see the module docstring); window_h x window_w:
-    the input pixels the windows of the largest tile span (padding included). Elementwise over
-    numpy arrays of window sizes."""
+def scratch_bytes(op: str, n_cores: int) -> int:
+    """Scratch bytes for one layer's kernel call (see the module docstring)."""
     if op == "decode":
         return n_cores * DECODE_SUMS_BYTES + DECODE_SUMS_ALIGN_SLACK
-    return window_h * window_w * in_c if pads_input(op, kernel, in_c, pad) else 0
+    return 0

@@ -2,7 +2,7 @@
 
 `random_graph(kind, seed)` builds a small graph exercising one feature (KINDS lists them:
 odd sizes such as 37x53, strides, kernels 1/3/5/7, depthwise, pools incl. global, residual
-add, linear head, int8 intermediates, the decode head); `fcnn_like_graph(seed)` is shaped
+add, linear head, int8 intermediates, the decode head, padded convs with C_in % 4 == 0); `fcnn_like_graph(seed)` is shaped
 like the FCNN (the six layers of d2d_drone/models/fcnn.py) plus the integer decode.
 
 Weights are random int8 in [-127, 127]. Each layer's kappa/lambda/shift map the layer's
@@ -26,7 +26,7 @@ from d2d_deploy.quant.requant import INT32_LIMIT, MAX_SHIFT, accumulator_bound, 
 
 KINDS = (
     "conv3x3_s1", "conv3x3_s2", "conv5x5", "conv7x7", "pointwise", "dwconv", "maxpool",
-    "avgpool", "global_avgpool", "add", "linear", "int8_act", "decode",
+    "avgpool", "global_avgpool", "add", "linear", "int8_act", "decode", "padded_c8",
 )
 INPUT_HW = (37, 53)  # odd on purpose: stride-2 edges, tiles that do not divide
 CALIB_FRAMES = 4
@@ -251,6 +251,10 @@ def random_graph(kind: str, seed: int = 0) -> IntGraph:
         x = b.add("add1", x, y, dtype="int8", relu=False)
         x = b.conv("conv3", x, 4, dtype="uint8")
         x = b.linear("fc", x, 6, dtype="int8", relu=False)
+    elif kind == "padded_c8":  # 3x3 s1 pad 1, C_in 8: the layers that land their input padded
+        x = b.conv("conv1", x, 8)
+        x = b.conv("conv2", x, 8, dtype="int8", relu=False)  # uint8 in
+        x = b.conv("conv3", x, 7)                            # int8 in, a last group of 3 channels
     elif kind == "decode":
         x = b.conv("conv1", x, 6, kernel=(1, 1))
         x = b.conv("head", x, 3, kernel=(1, 1), dtype="int8", relu=False)

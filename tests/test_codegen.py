@@ -79,20 +79,21 @@ def test_host_fcnn_default_32_frames(fcnn_default_project, fcnn):
 
 
 @needs_gcc
-def test_padded_convs_copy_their_input_first(workdir, fcnn_default_project, fcnn):
+def test_padded_convs_land_their_input_padded(workdir, fcnn_default_project, fcnn):
     # The 3x3 convs with padding and C_in % 4 == 0 (conv2-conv4 of the FCNN; conv1 has C_in 1)
-    # run on a zero-padded copy of their tile's input (kernel_select.pads_input) ...
+    # have a padded tile's input landed with room for its padding (kernel_select.pads_input) ...
     wanted = {layer.name for layer in fcnn.layers if layer.op == "conv" and tuple(layer.kernel) != (1, 1)
               and fcnn.in_shape(layer)[2] % 4 == 0 and any(layer.pad)}
     assert wanted == {"conv2", "conv3", "conv4"}
     padded = {re.search(r"layer '([^']+)'", p.read_text()).group(1) for p in fcnn_default_project.glob("layer_*.c")
-              if ".prep = d2d_call_pad_input," in p.read_text() and "d2d_call_padded_conv2d_" in p.read_text()}
+              if ".prep = d2d_call_zero_pad," in p.read_text() and "d2d_call_padded_conv2d_" in p.read_text()}
     assert padded == wanted
-    # ... which the prep fork writes: without it conv2 reads a scratch never written
+    # ... whose padding the prep fork zeroes: without it conv2 reads its neighbours' pixels
+    # (the landing's 2D load reads them into the padding) and the DMA's poison
     project = workdir / "fcnn_no_prep"
     shutil.copytree(fcnn_default_project, project)
     conv2 = next(p for p in project.glob("layer_*.c") if "layer 'conv2'" in p.read_text())
-    conv2.write_text(conv2.read_text().replace(".prep = d2d_call_pad_input,", ".prep = NULL,"))
+    conv2.write_text(conv2.read_text().replace(".prep = d2d_call_zero_pad,", ".prep = NULL,"))
     report, _ = run_and_compare(project, "host", fcnn, frames(fcnn, 2))
     assert not report.ok and report.first_bad.layer == "conv2", "\n".join(report.render())
 

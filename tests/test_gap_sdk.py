@@ -33,7 +33,7 @@ from test_codegen_support import make_project
 REPO = Path(__file__).resolve().parent.parent
 RULES = Path(__file__).resolve().parent / "gap_sdk_rules"
 CHECK_CFLAGS = ["-include", str(RULES / "pmsis_checked.h"), "-Wno-error=unused-function"]
-L3_FCNN_L2 = 150 * 1024  # bytes: an L2 budget at which the FCNN streams params and spills activations
+L3_FCNN_L2 = 152 * 1024  # bytes: an L2 budget at which the FCNN streams params and spills activations
 
 
 

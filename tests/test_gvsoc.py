@@ -36,7 +36,7 @@ from test_codegen_support import assert_exact, frames, make_project
 L1_8K = 8 * 1024
 HARNESS = Path(__file__).parent / "kernel_harness"
 KINDS = ("conv3x3_s1", "conv3x3_s2", "conv5x5", "pointwise", "dwconv", "maxpool", "avgpool", "global_avgpool",
-         "add", "linear", "int8_act", "decode")
+         "add", "linear", "int8_act", "decode", "padded_c8")
 
 
 def _gvsoc_available() -> bool:
@@ -102,10 +102,10 @@ def test_gvsoc_fcnn_default(workdir, fcnn):
         assert e["cycles"] >= e["core_cycles_max"], e  # core 0 times the layer: not less than any core's share
     assert s["cycles_per_frame"] == pytest.approx(sum(e["cycles"] for e in s["layers"]))
     assert s["fps"] == pytest.approx(175e6 / s["cycles_per_frame"])
-    # Regression guard, not a goal: this graph and these frames measured 977,898.0 cycles per
+    # Regression guard, not a goal: this graph and these frames measured 933,981.5 cycles per
     # frame (GVSoC is deterministic for one build; where the code lands in the icache moves a
     # frame by up to ~2 %). A change beyond 3 % is a change to look at and re-pin.
-    assert s["cycles_per_frame"] == pytest.approx(977_898.0, rel=0.03), s["cycles_per_frame"]
+    assert s["cycles_per_frame"] == pytest.approx(933_981.5, rel=0.03), s["cycles_per_frame"]
     stacks = load_target("gap8")["l1"]["core_stack_bytes"]  # inside the target's core stacks
     assert all(0 < b < size for b, size in zip(s["stack_bytes_used"], stacks, strict=True)), s["stack_bytes_used"]
     # report --measured pairs the same layers: estimate vs GVSoC, ratio = measured / estimate

@@ -413,13 +413,13 @@ def test_kernel_function_rule():
     header = (runtime_build.RUNTIME_DIR / "include" / "d2d_kernels.h").read_text()
     for name in KERNEL_IDS:
         assert f" {name}(" in header, name
-    assert all(kernel_select.scratch_bytes(op, (3, 3), 8, 8) == 0 for op in ("conv", "dwconv", "linear", "maxpool"))
+    assert all(kernel_select.scratch_bytes(op, 8) == 0 for op in ("conv", "dwconv", "linear", "maxpool"))
 
 
 def test_decode_scratch_is_the_size_of_its_sums(tmp_path):
     """kernel_select's decode scratch (n_cores x DECODE_SUMS_BYTES + the alignment slack) holds
     n_cores d2d_decode_sums_t: the struct's size as each compiler at hand sees it."""
-    assert kernel_select.scratch_bytes("decode", (1, 1), 3, 8) == 8 * kernel_select.DECODE_SUMS_BYTES + 4
+    assert kernel_select.scratch_bytes("decode", 8) == 8 * kernel_select.DECODE_SUMS_BYTES + 4
     src = tmp_path / "sums_size.c"
     src.write_text('#include "d2d_kernels.h"\n'
                    "typedef char size_check[sizeof(d2d_decode_sums_t) == SUMS_BYTES ? 1 : -1];\n")

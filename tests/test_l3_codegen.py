@@ -36,7 +36,7 @@ from d2d_deploy.planner.plan import plan_network
 from d2d_deploy.targets import load_target
 
 pytestmark = pytest.mark.usefixtures("host_tools")
-SMALL_L2 = {"frontnet": 300 * 1024, "fcnn": 150 * 1024}  # bytes: budgets that also spill activations
+SMALL_L2 = {"frontnet": 300 * 1024, "fcnn": 152 * 1024}  # bytes: budgets that also spill activations
 
 
 @pytest.fixture(scope="module")

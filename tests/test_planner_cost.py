@@ -22,24 +22,25 @@ def test_pinned_fcnn_conv2_full_layer_tile():
     # 2 x 4 (further rows) + 16 x 3 requant + 4 x 3 stores + 24 = 533 per block and group.
     # Rows of 80 pixels: 20 blocks, no tail; 80 x 20 blocks x 2 groups = 3,200 items / 8 cores =
     # 400 x 533 = 213,200, + 1,600 blocks / 8 = 200 x 28 = 5,600: 218,800. conv2 is padded, so
-    # its input is copied with its zeros first: a window of (80 - 1) x 2 + 3 = 161 x 161 pixels
-    # x 8 bytes, a core's 21 of the 161 rows = 21 x 322 words x 2 cycles = 13,524, + 300 for
-    # that fork: 232,624; x 1.10 TCDM contention + 300 tile overhead = 256,186.4.
+    # its input lands with room for its padding, which the prep zeroes: a window of (80 - 1) x 2
+    # + 3 = 161 x 161 pixels x 8 bytes, one whole padding row (322 words x 1 cycle) and a core's
+    # 21 of the 161 rows' ends (21 x 16), + 300 for that fork: 219,758; x 1.10 TCDM contention
+    # + 300 tile overhead = 242,033.8.
     g = geom_of(fcnn_graph(), "conv2")
-    assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(256_186.4)
+    assert cost.tile_compute_cycles(g, 80, 80, 8, 8) == pytest.approx(242_033.8)
     # on one core: no contention, all 3,200 items and 1,600 blocks, all 161 rows of the copy
-    assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(3200 * 533 + 1600 * 28 + 161 * 322 * 2 + 300
+    assert cost.tile_compute_cycles(g, 80, 80, 8, 1) == pytest.approx(3200 * 533 + 1600 * 28 + 322 + 161 * 16 + 300
                                                                       + 300)
     # a row of 42 pixels: 10 blocks of 4 and one more on its last 4 pixels (overlapping the
     # 10th): 10 rows x 11 blocks x 2 groups = 220 items / 8 = 28 x 533; 110 blocks / 8 = 14 x 28;
-    # the copy: 21 rows (3 on the slowest core) of 85 pixels (170 words); x 1.10 + 300. 41
+    # the padding: a row of 85 pixels (170 words), 3 of the 21 rows' ends; x 1.10 + 300. 41
     # pixels: the same 11 blocks a row, rows of 83 pixels; 5 pixels: 2 blocks a row, 17 rows
     # of 11 pixels.
-    assert cost.tile_compute_cycles(g, 10, 42, 8, 8) == pytest.approx(1.10 * (28 * 533 + 14 * 28 + 3 * 170 * 2 + 300)
+    assert cost.tile_compute_cycles(g, 10, 42, 8, 8) == pytest.approx(1.10 * (28 * 533 + 14 * 28 + 170 + 3 * 16 + 300)
                                                                       + 300)
-    assert cost.tile_compute_cycles(g, 10, 41, 8, 8) == pytest.approx(1.10 * (28 * 533 + 14 * 28 + 3 * 166 * 2 + 300)
+    assert cost.tile_compute_cycles(g, 10, 41, 8, 8) == pytest.approx(1.10 * (28 * 533 + 14 * 28 + 166 + 3 * 16 + 300)
                                                                       + 300)
-    assert cost.tile_compute_cycles(g, 8, 5, 8, 8) == pytest.approx(1.10 * (4 * 533 + 2 * 28 + 3 * 22 * 2 + 300) + 300)
+    assert cost.tile_compute_cycles(g, 8, 5, 8, 8) == pytest.approx(1.10 * (4 * 533 + 2 * 28 + 22 + 3 * 16 + 300) + 300)
 
 
 def test_pinned_fcnn_conv5_full_layer_tile():

@@ -12,7 +12,7 @@ from d2d_deploy.planner.types import L2Buffer
 from d2d_deploy.targets import load_target
 from planner_graphs import fcnn_graph, residual_graph
 
-RESERVE = 65536  # gap8.json code reserve
+RESERVE = 66560  # gap8.json code reserve
 
 
 def assert_no_overlap(buffers):

@@ -20,7 +20,7 @@ from random_graphs import KINDS, fcnn_like_graph, random_graph
 from test_codegen_support import quantized_test_network, zoo_names
 from test_planner_target import run_cli
 
-RESERVE = 65536  # gap8.json l2.code_reserve_bytes
+RESERVE = 66560  # gap8.json l2.code_reserve_bytes
 BW, SETUP = 0.5, 400  # gap8.json l3.l3_l2_bytes_per_cycle, l3.transfer_setup_cycles
 
 

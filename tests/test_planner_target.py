@@ -14,7 +14,7 @@ def test_gap8_preset():
     assert t["name"] == "gap8" and t["cores"] == 8 and t["double_buffer"] is True
     assert t["l1"]["total_bytes"] == 64000
     assert t["l1"]["tile_budget_bytes"] == 64000 - 3500 - 7 * 1536 == 49748
-    assert t["l2"]["total_bytes"] == 512 * 1024 and t["l2"]["code_reserve_bytes"] == 64 * 1024
+    assert t["l2"]["total_bytes"] == 512 * 1024 and t["l2"]["code_reserve_bytes"] == 65 * 1024
     assert t["l3"] == {"hyperram_bytes": 8 * 2**20, "flash_bytes": 64 * 2**20, "l3_l2_bytes_per_cycle": 0.5,
                        "transfer_setup_cycles": 400}  # the last two: ASSUMPTIONS (gap8.json notes)
     assert t["op_points"]["low"] == {"fc_mhz": 25, "cluster_mhz": 25, "vdd_v": 1.0}

@@ -73,12 +73,11 @@ def expected_l1(graph, layer, tiles, target):
     per_c = {"conv": kh * kw * cin, "dwconv": kh * kw, "linear": h * w * cin}.get(layer.op, 0)
     w_b = tc * per_c + (768 if layer.op == "decode" else 0)
     kl = 8 * tc if layer.op in ("conv", "dwconv", "linear", "avgpool") else 0
-    in_c_tile = max(t.in_c[1] - t.in_c[0] for t in tiles)
-    scratch = kernel_select.scratch_bytes(layer.op, layer.kernel, in_c_tile, target["cores"])
+    scratch = kernel_select.scratch_bytes(layer.op, target["cores"])
     if kernel_select.pads_input(layer.op, layer.kernel, cin, layer.pad):
-        # the copy of a tile's input with its zeros (d2d_pad_hwc): the largest padded input
-        scratch = max((t.in_h[1] - t.in_h[0] + t.pad[0] + t.pad[2]) * (t.in_w[1] - t.in_w[0] + t.pad[1] + t.pad[3])
-                      for t in tiles) * cin
+        # a tile's input lands with room for its padding: the largest padded input
+        in_b = max((t.in_h[1] - t.in_h[0] + t.pad[0] + t.pad[2]) * (t.in_w[1] - t.in_w[0] + t.pad[1] + t.pad[3])
+                   for t in tiles) * cin
     buffers = 2 if target["double_buffer"] and len(tiles) > 1 else 1
     word = lambda n: (n + 3) // 4 * 4  # noqa: E731  (L1 buffers are word-aligned)
     return buffers * (word(in_b // n_in) * n_in + word(out_b) + word(w_b) + kl) + word(scratch)
@@ -172,16 +171,15 @@ def test_too_big_layer_names_layer_and_bytes():
     g = GraphBuilder("big", (16, 16, 256))
     g.conv("wide", "input", 8)
     graph = g.build()
-    # Smallest tile 1x1x1 (several tiles, so double-buffered): input 3x3x256 = 2,304, output 1
-    # (a 4-byte word), weights 2,304, kappa/lambda 8 -> 2 x 4,620 = 9,240, + the kernel's scratch:
-    # the padded copy of the tile's 3x3x256 input window.
-    scratch = 3 * 3 * 256
+    # Smallest tile 1x1x1 (several tiles, so double-buffered): input 3x3x256 = 2,304 (its window
+    # with the padding: the input lands padded), output 1 (a 4-byte word), weights 2,304,
+    # kappa/lambda 8 -> 2 x 4,620 = 9,240.
     with pytest.raises(BudgetError) as err:
         plan_layer(graph, graph.layer("wide"), load_target("gap8", {"l1": "4k"}))
     msg = str(err.value)
-    assert "layer 'wide'" in msg and f"{9240 + scratch:,} B" in msg and "budget 4.0 KiB (4,096 B)" in msg
+    assert "layer 'wide'" in msg and "9,240 B" in msg and "budget 4.0 KiB (4,096 B)" in msg
     assert "x2 for double buffering" in msg and "\n" not in msg
-    with pytest.raises(BudgetError, match=f"{4620 + scratch:,} B"):
+    with pytest.raises(BudgetError, match="4,620 B"):
         plan_layer(graph, graph.layer("wide"), load_target("gap8", {"l1": "4k", "double_buffer": False}))
 
 
@@ -191,6 +189,6 @@ def test_single_tile_layer_is_not_double_buffered():
     graph = g.build()
     lp = plan_layer(graph, graph.layer("c"), load_target("gap8", {}))
     assert len(lp.tiles) == 1 and lp.l1.buffers == 1
-    # 8x8x8 in + 8x8x8 out + 8x72 weights + 8x8 kappa/lambda, + the kernel's scratch: the
-    # input with its padding, 10x10x8
-    assert lp.l1.total == 512 + 512 + 576 + 64 + 10 * 10 * 8
+    # 8x8x8 in with room for its padding (10x10x8: the input lands padded) + 8x8x8 out + 8x72
+    # weights + 8x8 kappa/lambda
+    assert lp.l1.total == 10 * 10 * 8 + 512 + 576 + 64 and lp.l1.scratch_bytes == 0

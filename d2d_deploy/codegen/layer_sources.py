@@ -16,6 +16,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from d2d_deploy import kernel_select
 from d2d_deploy.errors import D2DError
 from d2d_deploy.ir import KAPPA_LAMBDA_BYTES_PER_CHANNEL, KAPPA_LAMBDA_OPS, WINDOW_OPS, IntGraph, Layer, weights_per_channel
 from d2d_deploy.planner.l1 import align_l1
@@ -194,7 +195,11 @@ def _check_tile(layer: Layer, t: Tile, i: int, in_shape, out_shape) -> None:
 
 def _tile_row(layer, lp, t: Tile, i, in_shape, out_info, slots) -> TileRow:
     in_dims = (t.in_h[1] - t.in_h[0], t.in_w[1] - t.in_w[0], t.in_c[1] - t.in_c[0])
-    xin = dma_safe(layer, box_xfer(in_shape, 1, t.in_h, t.in_w, t.in_c))
+    lands_padded = kernel_select.pads_input(layer.op, layer.kernel, in_shape[2], layer.pad) and any(t.pad)
+    if lands_padded and (t.pad[1] or t.pad[3]):
+        xin = landing_xfer(layer, i, in_shape, t, in_dims)
+    else:
+        xin = dma_safe(layer, box_xfer(in_shape, 1, t.in_h, t.in_w, t.in_c))
     if layer.op == "decode":  # one tile; the output is the int32[4] result
         out_dims = (1, 1, 4)
         xout = Xfer(0, 1, 0, 1, out_info.nbytes, 0)
@@ -203,7 +208,10 @@ def _tile_row(layer, lp, t: Tile, i, in_shape, out_info, slots) -> TileRow:
         out_dims = (t.out_h[1] - t.out_h[0], t.out_w[1] - t.out_w[0], t.out_c[1] - t.out_c[0])
         xout = dma_safe(layer, box_xfer(out_info.shape, 1, t.out_h, t.out_w, t.out_c))
         w_bytes, kl_bytes = params_bytes(layer, in_shape, out_dims[2])
-    need = {"input": (xin.nbytes * (2 if layer.op == "add" else 1), lp.l1.in_bytes),
+    in_need = xin.nbytes * (2 if layer.op == "add" else 1)
+    if lands_padded:  # the input with room for its padding
+        in_need = (t.pad[0] + in_dims[0] + t.pad[2]) * (t.pad[1] + in_dims[1] + t.pad[3]) * in_dims[2]
+    need = {"input": (in_need, lp.l1.in_bytes),
             "output": (xout.nbytes, lp.l1.out_bytes), "weights": (w_bytes, lp.l1.weight_bytes),
             "kappa/lambda": (kl_bytes, lp.l1.kappa_lambda_bytes)}
     for what, (n, have) in need.items():
@@ -218,6 +226,19 @@ def _tile_row(layer, lp, t: Tile, i, in_shape, out_info, slots) -> TileRow:
         raise _plan_error(layer, f"tile {i} is too large for the C tile table (dims <= {MAX_U16}, pad <= {MAX_U8})")
     c0 = 0 if layer.op == "decode" else int(t.out_c[0])
     return TileRow(in_dims, out_dims, tuple(int(p) for p in t.pad), c0, *slots, xin, xout)
+
+
+def landing_xfer(layer: Layer, i: int, in_shape, t: Tile, in_dims) -> Xfer:
+    """The input rows of a tile with left or right padding of a layer that pads its input, as
+    the tile loop's padded landing reads them (templates/c/d2d_exec.c land_padded): in_h rows of
+    in_w pixels, one input row apart in L2, never merged (the loop reads each row with its
+    neighbours' edge pixels, padded rows of (pl + in_w + pr) pixels, one 2D load)."""
+    H, W, C = in_shape
+    row, pitch = W * C, (t.pad[1] + in_dims[1] + t.pad[3]) * C
+    if row > MAX_U16 or in_dims[0] * pitch > MAX_U16:
+        raise _plan_error(layer, f"tile {i}: its padded input rows ({in_dims[0]} x {pitch} B, {row} B apart in L2) "
+                                 f"exceed the GAP8 DMA limit {MAX_U16} B; re-plan with smaller tiles")
+    return Xfer(((t.in_h[0] * W + t.in_w[0]) * C), 1, 0, in_dims[0], in_dims[1] * C, row)
 
 
 def dma_safe(layer: Layer, x: Xfer) -> Xfer:

@@ -30,10 +30,10 @@ loop's cost that instruction counts miss. The kernel model:
   except a last group of 3 channels with Cin % 4 == 0, which runs 3 channels x 4 pixels a block.
   Pixels whose window the padding clips run through the same blocked loop on shorter row
   segments and are costed as interior pixels; in the layers that pad their input
-  (kernel_select.pads_input) they are interior pixels of the padded copy, which costs a fork
-  (TILE_OVH) and PAD_WORD cycles per word of the slowest core's share of the tile's input
-  window, counted as ceil(rows / cores) whole rows (d2d_pad_hwc splits the words evenly, so
-  its share is at most that).
+  (kernel_select.pads_input) they are interior pixels of the padded input, whose padding the
+  prep zeroes in a fork of its own (TILE_OVH): the slowest core's share counted as one whole
+  padding row of the tile's window (ZERO_WORD cycles a word) and ceil(rows / cores) rows'
+  ends (ZERO_ROW each; d2d_zero_pad_hwc splits the rows).
 - Single-input-channel 3x3 stride-1 conv (FCNN layer 1): output rows split over cores; pixels
   in pairs, one (unaligned) word per window row serving both against the packed weight rows
   and their copies moved up a lane; passes through a hardware loop over the channels. A core's
@@ -99,7 +99,8 @@ CONV4_STORE = 3  # per pixel of a 4x4 block and group: pv.packhi.b, pv.packlo.b,
 GROUP4_OVH = 24  # per 4x4 block and group: 8 kappa/lambda loads, 6 loads + 2 adds after the window, 2 loads + 2 stores of pointers, loop
 BLOCK4_OVH = 28  # per 4x4 block: the move to the next block (19) and a share of the per-row call
 REQUANT = 5  # other kernels: mul, add, shift, clamp, store
-PAD_WORD = 2  # d2d_pad_hwc, per word of the padded copy: d2d_copy_words' hardware loop (a load, a store)
+ZERO_WORD = 1  # d2d_zero_pad_hwc, per word of a padding row: d2d_zero_words' hardware loop (a store)
+ZERO_ROW = 16  # per row of the padded input: its two ends (2 short hardware loops), the row walk
 C1_CHUNK = 16  # D2D_C1_CHUNK in gap8_runtime/src/d2d_conv_plane.c: output channels per record set
 C1_GROUP_PASS = 92  # single-input-channel 3x3, per channel of a 3-row x 4-pixel pass: 8 loads + 36 sdotp + 12 x (mul, p.addN, p.clipu, p.sb)
 C1_GROUP_PASS_OVH = 38  # per such pass: its 10 row words (unaligned loads), 5 row pointers, constants reloaded, loop
@@ -199,7 +200,8 @@ def tile_compute_cycles(geom: LayerGeometry, th, tw, tc, cores: int):
         work = _conv_tile(geom, th, tw, tc, cores)
         if kernel_select.pads_input(geom.op, geom.kernel, geom.in_shape[2], geom.pad):
             window_h, window_w = geom.window(th, tw)
-            work = work + _ceil_div(window_h, cores) * window_w * geom.in_shape[2] // 4 * PAD_WORD + TILE_OVH
+            work = (work + window_w * geom.in_shape[2] // 4 * ZERO_WORD + _ceil_div(window_h, cores) * ZERO_ROW
+                    + TILE_OVH)
     elif geom.op == "dwconv":
         work = rows * (tw * tc * (kh * kw * DW_MAC + REQUANT) + ROW_OVH)
     elif geom.op == "maxpool":

@@ -32,7 +32,10 @@ def align_l1(n):
 
 
 def l1_terms(geom: LayerGeometry, in_h, in_w, th, tw, tc) -> dict:
-    """Per-buffer bytes (aligned) for tiles of output th x tw x tc reading in_h x in_w input pixels."""
+    """Per-buffer bytes (aligned) for tiles of output th x tw x tc reading in_h x in_w input pixels
+    (a layer that pads its input: its padded window, kernel_select.pads_input)."""
+    if kernel_select.pads_input(geom.op, geom.kernel, geom.in_shape[2], geom.pad):
+        in_h, in_w = geom.window(th, tw)
     in_bytes = align_l1(in_h * in_w * tile_in_channels(geom, tc)) * geom.n_inputs
     out_bytes = align_l1(th * tw * tc * geom.out_elem_bytes)
     weight_bytes = align_l1(tc * geom.weight_bytes_per_channel + geom.lut_bytes)
@@ -45,12 +48,9 @@ def buffer_count(n_tiles, double_buffer: bool):
     return np.where((n_tiles > 1) & double_buffer, 2, 1)
 
 
-def scratch(geom: LayerGeometry, th, tw, tc, n_cores: int):
-    """Kernel scratch for the largest tile, th x tw x tc (kernel_select.py owns the formula);
-    elementwise over numpy arrays of tile sizes."""
-    window_h, window_w = geom.window(th, tw)
-    return align_l1(kernel_select.scratch_bytes(geom.op, geom.kernel, tile_in_channels(geom, tc), n_cores,
-                                                geom.pad, window_h, window_w))
+def scratch(geom: LayerGeometry, n_cores: int) -> int:
+    """Kernel scratch of the layer's kernel call (kernel_select.py owns the formula)."""
+    return align_l1(kernel_select.scratch_bytes(geom.op, n_cores))
 
 
 def l1_usage(graph: IntGraph, layer: Layer, tile_shape: tuple[int, int, int], target: dict) -> L1Usage:
@@ -62,5 +62,5 @@ def l1_usage(graph: IntGraph, layer: Layer, tile_shape: tuple[int, int, int], ta
     terms = l1_terms(geom, h.in_max[0], w.in_max[0], *tile_shape)
     n_tiles = int(h.n_tiles[0] * w.n_tiles[0] * c.n_tiles[0])
     return L1Usage(**{k: int(v) for k, v in terms.items()},
-                   scratch_bytes=int(scratch(geom, tile_shape[0], tile_shape[1], tile_shape[2], target["cores"])),
+                   scratch_bytes=scratch(geom, target["cores"]),
                    buffers=int(buffer_count(n_tiles, target["double_buffer"])))

@@ -74,7 +74,7 @@ def plan_layer(graph: IntGraph, layer: Layer, target: dict, orders: tuple[str, .
     terms = {k: full(v) for k, v in l1_terms(geom, h.in_max, w.in_max, h.size, w.size, c.size).items()}
     n_tiles = full(h.n_tiles * w.n_tiles * c.n_tiles)
     buffers = full(buffer_count(n_tiles, double_buffer))
-    scratch_c = full(scratch(geom, h.size, w.size, c.size, cores))
+    scratch_c = full(scratch(geom, cores))
     l1_total = buffers * sum(terms.values()) + scratch_c
     fits = l1_total <= budget
     if max_rows is not None:

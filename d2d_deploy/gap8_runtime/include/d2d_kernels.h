@@ -37,10 +37,11 @@
  * The convolutions read the input tile in place (direct convolution over the window rows,
  * which are contiguous in HWC) instead of copying im2col columns, and border pixels whose window
  * touches the padding take a bounds-checked path. Conv layers with padding and C_in % 4 == 0
- * (kernel_select.py pads_input) first copy a padded tile's input with its zeros into their
- * scratch (d2d_pad_hwc, its own fork: the tile loop's prep) and run d2d_conv2d_* on that copy
- * as an unpadded tile, so that no pixel takes the border path. Scratch memory: that copy, and
- * decode's per-core sums; d2d_deploy/kernel_select.py scratch_bytes() is the one formula.
+ * (kernel_select.py pads_input) have a padded tile's input landed in L1 with room for its
+ * padding (the tile loop's DMA), which d2d_zero_pad_hwc zeroes (its own fork: the tile loop's
+ * prep), and run d2d_conv2d_* on it as an unpadded tile, so that no pixel takes the border
+ * path. Scratch memory: decode's per-core sums; d2d_deploy/kernel_select.py scratch_bytes()
+ * is the one formula.
  */
 #ifndef D2D_KERNELS_H
 #define D2D_KERNELS_H
@@ -195,14 +196,15 @@ typedef struct d2d_decode_sums {
 void d2d_decode_s8(const int8_t *maps, uint32_t h, uint32_t w, const uint8_t *lut, int32_t d_max_mm,
                    int32_t cell_px, d2d_decode_sums_t *sums, int32_t out[4], int core_id, int n_cores);
 
-/* ---- d2d_pad_hwc: a tile's input with its zero padding -----------------------------------
- * in: [in_h][in_w][in_c] bytes (g's unpadded input tile), out: [pad_top + in_h + pad_bottom]
- * [pad_left + in_w + pad_right][in_c] bytes, the input at row pad_top, column pad_left and 0
- * elsewhere (the zero of uint8 and of int8 alike). in_c a multiple of 4, both buffers 4-byte
- * aligned (it moves words). Work split: the output rows in contiguous runs (d2d_split); the
- * cores write disjoint rows, so the call needs no barrier, but the kernel that reads `out`
- * must run after every core's call (the tile loop forks it apart). */
-void d2d_pad_hwc(const d2d_tile_geom_t *g, const uint8_t *in, uint8_t *out, int core_id, int n_cores);
+/* ---- d2d_zero_pad_hwc: the zero padding of a tile's input in L1 ---------------------------
+ * x: [pad_top + in_h + pad_bottom][pad_left + in_w + pad_right][in_c] bytes, g's input tile at
+ * row pad_top, column pad_left (the tile loop's DMA landed it there, d2d_exec.c, with whatever
+ * bytes in the padding: the pixels beyond the tile's edge); sets the padding rows and the
+ * padding columns of every tile row to 0 (the zero of uint8 and of int8 alike) and leaves the
+ * tile's bytes. in_c a multiple of 4, x 4-byte aligned (it stores words). Work split: the rows
+ * in contiguous runs (d2d_split); the cores write disjoint rows, so the call needs no barrier,
+ * but the kernel that reads x must run after every core's call (the tile loop forks it apart). */
+void d2d_zero_pad_hwc(const d2d_tile_geom_t *g, uint8_t *x, int core_id, int n_cores);
 
 #ifdef __cplusplus
 }

@@ -113,7 +113,9 @@ uint32_t d2d_pmsis_l1_largest_free(void);
  * 1D: `bytes` contiguous bytes (1..D2D_DMA_MAX_BYTES).
  * 2D: `count` rows of `chunk` bytes; on the L2 side row r starts at l2 + r * l2_stride, on the
  *     L1 side the rows are contiguous (l1 + r * chunk). count * chunk and l2_stride <=
- *     D2D_DMA_MAX_BYTES, chunk <= l2_stride. */
+ *     D2D_DMA_MAX_BYTES; chunk <= l2_stride for a store, while a load's rows may be longer
+ *     than their stride (they then overlap in L2: a read of the same bytes twice; the tile
+ *     loop's padded landing, d2d_exec.c, reads each row with its neighbours' edge pixels). */
 void d2d_dma_l2_to_l1_async(d2d_dma_job_t *job, void *l1, const void *l2, uint32_t bytes);
 void d2d_dma_l1_to_l2_async(d2d_dma_job_t *job, void *l2, const void *l1, uint32_t bytes);
 void d2d_dma_l2_to_l1_2d_async(d2d_dma_job_t *job, void *l1, const void *l2, uint32_t count,

@@ -25,8 +25,6 @@
  *  D2D_HWLOOP_DOT4X1(...)   lp.setup loop of n iterations, each 1 activation word x 4 weight
  *                           words into 4 accumulators (the linear kernel's loop, see below)
  *  d2d_add_sra(x, y, s)     p.addN:         (x + y) >> s, arithmetic (s in 0..31; x + y as int32)
- *  d2d_copy_words(d, s, n)  lp.setup loop of p.lw + p.sw: n >= 0 words from s to d (both word-
- *                           aligned, not overlapping)
  *  d2d_zero_words(d, n)     lp.setup loop of p.sw x0: n >= 0 zero words at d (word-aligned)
  *  D2D_MUL_ADD_SRA3(a, b, c, k, l, s)  a = (k * a + l) >> s, likewise b and c (mul, p.addN; the
  *                           3 muls first, so no p.addN waits on the mul just before it)
@@ -214,32 +212,11 @@ D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
     } while (0)
 #endif
 
-/* d2d_copy_words / d2d_zero_words: the padded input copy's moves (d2d_pad_hwc). On Debian GCC
- * a hardware loop (loop 0) over pairs of words, 2 instructions a word: GCC's own loop takes 5
- * and a taken branch (GVSoC gap8_revc: 7 cycles a word). The two loads come first, so no
- * store waits on the load just before it. p.sw rs2, 4(rs1!): imm rs2 rs1 010 imm 0101011;
- * lp.setup's uimm: the 4-instruction body's last instruction is 16 B after it, so 8 (copy);
- * 2 instructions, 4 (zero). Elsewhere: C loops. */
+/* d2d_zero_words: the zero padding's stores (d2d_zero_pad_hwc). On Debian GCC a hardware loop
+ * (loop 0) of 2 p.sw x0 per 2 words: GCC's own loop takes a store, an add and a taken branch a
+ * word. p.sw rs2, 4(rs1!): imm rs2 rs1 010 imm 0101011; lp.setup's uimm: the body's last
+ * instruction is 8 B after it, so 4. Elsewhere: a C loop. */
 #if defined(D2D_XPULP_IMPL_INSN)
-D2D_XPULP_INLINE void d2d_copy_words(uint32_t *d, const uint32_t *s, int32_t n)
-{
-    uint32_t a, b;
-    const int32_t pairs = n >> 1;
-    if (pairs > 0)
-        __asm__ volatile(".option push\n\t.option norvc\n\t"
-                         ".insn i 0x7b, 4, x0, %[cnt], 8\n\t"
-                         ".insn i 0x0b, 2, %[a], %[s], 4\n\t"
-                         ".insn i 0x0b, 2, %[b], %[s], 4\n\t"
-                         ".insn s 0x2b, 2, %[a], 4(%[d])\n\t"
-                         ".insn s 0x2b, 2, %[b], 4(%[d])\n\t"
-                         ".option pop"
-                         : [s] "+r"(s), [d] "+r"(d), [a] "=&r"(a), [b] "=&r"(b)
-                         : [cnt] "r"(pairs)
-                         : "memory");
-    if (n & 1)
-        *d = *s;
-}
-
 D2D_XPULP_INLINE void d2d_zero_words(uint32_t *d, int32_t n)
 {
     const int32_t pairs = n >> 1;
@@ -256,12 +233,6 @@ D2D_XPULP_INLINE void d2d_zero_words(uint32_t *d, int32_t n)
         *d = 0;
 }
 #else
-D2D_XPULP_INLINE void d2d_copy_words(uint32_t *d, const uint32_t *s, int32_t n)
-{
-    for (int32_t i = 0; i < n; i++)
-        d[i] = s[i];
-}
-
 D2D_XPULP_INLINE void d2d_zero_words(uint32_t *d, int32_t n)
 {
     for (int32_t i = 0; i < n; i++)

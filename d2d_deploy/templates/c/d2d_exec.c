@@ -95,13 +95,57 @@ static void xfer_out(d2d_dma_ring_t *ring, d2d_jobs_t *set, uint8_t *l2, const u
     }
 }
 
+static int tile_padded(const d2d_tile_geom_t *g)
+{
+    return (g->pad_top | g->pad_left | g->pad_bottom | g->pad_right) != 0;
+}
+
+/* A padded tile's input lands in L1 in the padded layout d2d_zero_pad_hwc then completes: rows
+ * of pitch (pad_left + in_w + pad_right) pixels from row pad_top (padded_row_bytes: its pitch,
+ * 0 for a tile the prep does not pad). Without left and right padding the rows land as they
+ * come (the tile's own copy, pad_top rows in); with either, land_side_padded places them. */
+static uint32_t padded_row_bytes(const d2d_layer_t *L, const d2d_tile_geom_t *g)
+{
+    if (L->prep == NULL || !tile_padded(g))
+        return 0;
+    return ((uint32_t)g->pad_left + g->in_w + g->pad_right) * g->in_c;
+}
+
+/* Each row of x (rows `stride` apart in L2) is read with the pad_left pixels before it and the
+ * pad_right after it (the previous row's last pixels, the next one's first: one 2D load whose
+ * rows overlap in L2), which land where the padding goes and are zeroed after. The tile's first
+ * row (with left padding) and its last (with right padding) are loaded alone, exactly: the
+ * pixels beyond them may lie outside the tensor. l1: the layout's row pad_top. */
+#if defined(__GNUC__)
+__attribute__((noinline)) /* once, out of the loop's path: the code reserve in L2 is tight */
+#endif
+static void land_side_padded(d2d_dma_ring_t *ring, d2d_jobs_t *set, uint8_t *l1, const uint8_t *l2,
+                             const d2d_tile_geom_t *g, uint32_t pitch, uint32_t stride)
+{
+    const uint32_t left = (uint32_t)g->pad_left * g->in_c, row = (uint32_t)g->in_w * g->in_c;
+    const uint32_t first = g->pad_left != 0, end = g->in_h - (g->pad_right != 0 && g->in_h > first);
+    /* per load: its first row, rows, bytes a row, and the padding bytes it starts with */
+    const uint32_t load[3][4] = {{0u, first, row, 0u}, {end, g->in_h - end, row, 0u}, {first, end - first, pitch, left}};
+    uint32_t k;
+    for (k = 0; k < 3; k++) {
+        const d2d_xfer_t x = {1u, 0u, load[k][1], load[k][2], stride};
+        if (x.count != 0)
+            xfer_in(ring, set, l1 + load[k][0] * pitch + left - load[k][3], l2 + load[k][0] * stride - load[k][3], &x);
+    }
+}
+
 static void issue_loads(d2d_dma_ring_t *ring, const d2d_layer_t *L, const d2d_tile_t *t, const d2d_tile_shape_t *s,
                         uint8_t *l1, uint8_t *const *tensors, d2d_jobs_t *set)
 {
     uint32_t in_slot = D2D_TILE_IN_SLOT(t), w_slot = D2D_TILE_W_SLOT(t);
     set_begin(ring, set);
     if (D2D_TILE_LOAD_IN(t)) {
-        xfer_in(ring, set, l1 + L->l1.x0[in_slot], tensors[L->in_tensor[0]] + t->xin_off, &s->xin);
+        const uint32_t pitch = padded_row_bytes(L, &s->g);
+        uint8_t *x0 = l1 + L->l1.x0[in_slot] + s->g.pad_top * pitch;
+        if (pitch != 0 && (s->g.pad_left | s->g.pad_right) != 0)
+            land_side_padded(ring, set, x0, tensors[L->in_tensor[0]] + t->xin_off, &s->g, pitch, s->xin.stride);
+        else
+            xfer_in(ring, set, x0, tensors[L->in_tensor[0]] + t->xin_off, &s->xin);
         if (L->n_inputs == 2)
             xfer_in(ring, set, l1 + L->l1.x1[in_slot], tensors[L->in_tensor[1]] + t->xin_off, &s->xin);
     }
@@ -138,11 +182,6 @@ static void call_setup(d2d_call_t *call, const d2d_layer_t *L, const d2d_tile_t 
     call->lut = l1 + L->l1.w[w_slot];
     call->y = l1 + L->l1.y[out_slot];
     call->scratch = l1 + L->l1_scratch;
-}
-
-static int tile_padded(const d2d_tile_geom_t *g)
-{
-    return (g->pad_top | g->pad_left | g->pad_bottom | g->pad_right) != 0;
 }
 
 /* A tile as the loop uses it: its entry and its shape copied out of the layer's tables. */
@@ -260,28 +299,26 @@ D2D_CALL_CONV(d2d_call_conv2d_c1_s8_s8, d2d_conv2d_c1_s8_s8, int8_t)
 D2D_CALL_CONV(d2d_call_dwconv2d_u8_s8, d2d_dwconv2d_u8_s8, uint8_t)
 D2D_CALL_CONV(d2d_call_dwconv2d_s8_s8, d2d_dwconv2d_s8_s8, int8_t)
 
-void d2d_call_pad_input(void *arg)
+void d2d_call_zero_pad(void *arg)
 {
     const d2d_call_t *c = (const d2d_call_t *)arg;
-    d2d_pad_hwc(c->g, (const uint8_t *)c->x0, (uint8_t *)c->scratch, d2d_core_id(), d2d_n_cores());
+    d2d_zero_pad_hwc(c->g, (uint8_t *)(uintptr_t)c->x0, d2d_core_id(), d2d_n_cores());
 }
 
-/* The input a padded conv's kernel reads, *x, and its geometry: on a tile with padding the
- * prep's copy (the same windows, none of them clipped; *buf holds its geometry). */
+/* The geometry a padded conv's kernel reads its input with: on a tile with padding that of
+ * the padded input the prep completed (the same windows, none of them clipped; *buf holds it). */
 #if defined(__GNUC__)
 __attribute__((noinline)) /* one copy for both wrappers: the code reserve in L2 is tight */
 #endif
-static const d2d_tile_geom_t *padded_input(const d2d_call_t *c, d2d_tile_geom_t *buf, const void **x)
+static const d2d_tile_geom_t *padded_input(const d2d_call_t *c, d2d_tile_geom_t *buf)
 {
     const d2d_tile_geom_t *g = c->g;
-    *x = c->x0;
     if (!tile_padded(g))
         return g;
     *buf = *g;
     buf->in_h = (uint16_t)(g->in_h + g->pad_top + g->pad_bottom);
     buf->in_w = (uint16_t)(g->in_w + g->pad_left + g->pad_right);
     buf->pad_top = buf->pad_left = buf->pad_bottom = buf->pad_right = 0;
-    *x = c->scratch;
     return buf;
 }
 
@@ -290,9 +327,8 @@ static const d2d_tile_geom_t *padded_input(const d2d_call_t *c, d2d_tile_geom_t 
     {                                                                                            \
         const d2d_call_t *c = (const d2d_call_t *)arg;                                           \
         d2d_tile_geom_t buf;                                                                     \
-        const void *x;                                                                           \
-        const d2d_tile_geom_t *g = padded_input(c, &buf, &x);                                    \
-        kernel(g, (const intype *)x, c->w, &c->rq, c->y, d2d_core_id(), d2d_n_cores());          \
+        const d2d_tile_geom_t *g = padded_input(c, &buf);                                        \
+        kernel(g, (const intype *)c->x0, c->w, &c->rq, c->y, d2d_core_id(), d2d_n_cores());      \
     }
 
 D2D_CALL_PADDED_CONV(d2d_call_padded_conv2d_u8_s8, d2d_conv2d_u8_s8, uint8_t)

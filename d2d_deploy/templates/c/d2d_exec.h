@@ -7,7 +7,8 @@
  *   used tile i's output slot; double-buffered: start the prefetch of tile i+1 and the store
  *   of tile i-1, compute tile i on n_cores (the transfers run meanwhile); single-buffered:
  *   compute tile i, start storing tile i, start loading tile i+1. A layer with a prep (the
- *   convs that pad their input) forks it before the compute of each tile with padding.
+ *   convs that pad their input) lands a padded tile's input in L1 with room for its padding
+ *   and forks the prep, which zeroes that padding, before the tile's compute.
  * A tile loads its input / weights only when its flags say so: slots already holding the
  * right data are reused (the planner's DMA reuse rule).
  */
@@ -80,7 +81,8 @@ typedef struct d2d_layer {
     int32_t d_max_mm, cell_px; /* decode only */
     void (*kernel)(void *call); /* d2d_call_* wrapper, forked on n_cores */
     void (*prep)(void *call);   /* forked before kernel on a tile with padding (NULL: none):
-                                   d2d_call_pad_input for a d2d_call_padded_* kernel */
+                                   d2d_call_zero_pad for a d2d_call_padded_* kernel, whose
+                                   tiles' inputs land padded (d2d_exec.c land_padded) */
 } d2d_layer_t;
 
 /* What a kernel wrapper receives (same for every core of the fork). */
@@ -129,10 +131,11 @@ void d2d_call_add_s8_s8(void *call);
 void d2d_call_linear_u8_s8(void *call);
 void d2d_call_linear_s8_s8(void *call);
 void d2d_call_decode_s8(void *call);
-/* Conv layers that pad their input (kernel_select.py pads_input): the prep copies a padded
- * tile's input with its zeros into the scratch (d2d_pad_hwc); the kernel wrapper then runs
- * d2d_conv2d_* on that copy as an unpadded tile (on a tile without padding: on the input). */
-void d2d_call_pad_input(void *call);
+/* Conv layers that pad their input (kernel_select.py pads_input): a padded tile's input lands
+ * in L1 at its place in the padded layout, the prep zeroes the padding (d2d_zero_pad_hwc); the
+ * kernel wrapper then runs d2d_conv2d_* on it as an unpadded tile (on a tile without padding:
+ * on the input as it is). */
+void d2d_call_zero_pad(void *call);
 void d2d_call_padded_conv2d_u8_s8(void *call);
 void d2d_call_padded_conv2d_s8_s8(void *call);
 

@@ -232,10 +232,10 @@ static void dma_issue(d2d_dma_job_t *job, uint8_t *dst, const uint8_t *src, uint
     dma_counter_total += d2d_perf_read() - t0;
 }
 
-static void check_2d(uint32_t chunk, uint32_t l2_stride, const char *what)
+static void check_2d(uint32_t chunk, uint32_t l2_stride, int to_l1, const char *what)
 {
-    if (l2_stride > D2D_DMA_MAX_BYTES || chunk > l2_stride)
-        d2d_fail("%s: L2 stride %lu with rows of %lu bytes (need rows <= stride <= %u)", what,
+    if (l2_stride > D2D_DMA_MAX_BYTES || (!to_l1 && chunk > l2_stride))
+        d2d_fail("%s: L2 stride %lu with rows of %lu bytes (need stride <= %u; a store's rows <= stride)", what,
                  (unsigned long)l2_stride, (unsigned long)chunk, D2D_DMA_MAX_BYTES);
 }
 
@@ -252,7 +252,7 @@ void d2d_dma_l1_to_l2_async(d2d_dma_job_t *job, void *l2, const void *l1, uint32
 void d2d_dma_l2_to_l1_2d_async(d2d_dma_job_t *job, void *l1, const void *l2, uint32_t count,
                                uint32_t chunk, uint32_t l2_stride)
 {
-    check_2d(chunk, l2_stride, "d2d_dma_l2_to_l1_2d_async");
+    check_2d(chunk, l2_stride, 1, "d2d_dma_l2_to_l1_2d_async");
     dma_issue(job, (uint8_t *)l1, (const uint8_t *)l2, count, chunk, chunk, l2_stride, 1,
               "d2d_dma_l2_to_l1_2d_async");
 }
@@ -260,7 +260,7 @@ void d2d_dma_l2_to_l1_2d_async(d2d_dma_job_t *job, void *l1, const void *l2, uin
 void d2d_dma_l1_to_l2_2d_async(d2d_dma_job_t *job, void *l2, const void *l1, uint32_t count,
                                uint32_t chunk, uint32_t l2_stride)
 {
-    check_2d(chunk, l2_stride, "d2d_dma_l1_to_l2_2d_async");
+    check_2d(chunk, l2_stride, 0, "d2d_dma_l1_to_l2_2d_async");
     dma_issue(job, (uint8_t *)l2, (const uint8_t *)l1, count, chunk, l2_stride, chunk, 0,
               "d2d_dma_l1_to_l2_2d_async");
 }

@@ -353,7 +353,7 @@ static void __attribute__((noinline, cold)) dma_refuse(const d2d_dma_job_t *job,
         fail("%s: job %p issued again before its d2d_dma_wait", what, (const void *)job);
     if (rows * chunk == 0 || rows * chunk > D2D_DMA_MAX_BYTES)
         fail("%s: %u bytes is outside 1..%u", what, rows * chunk, (uint32_t)D2D_DMA_MAX_BYTES);
-    fail("%s: L2 stride %u with rows of %u bytes (needs rows <= stride <= %u)", what, stride, chunk,
+    fail("%s: L2 stride %u with rows of %u bytes (needs stride <= %u; a store's rows <= stride)", what, stride, chunk,
          (uint32_t)D2D_DMA_MAX_BYTES);
 }
 
@@ -449,7 +449,7 @@ static void __attribute__((noinline)) dma_issue(d2d_dma_job_t *job, uint32_t l1,
 {
     const uint32_t ext2loc = call & 1u, is_2d = call & 2u;
     if (job->state - JOB_ISSUED <= DMA_COUNTERS || rows * chunk - 1u >= D2D_DMA_MAX_BYTES ||
-        (is_2d && (chunk > stride || stride > D2D_DMA_MAX_BYTES)))
+        (is_2d && ((!ext2loc && chunk > stride) || stride > D2D_DMA_MAX_BYTES)))
         dma_refuse(job, call, rows, chunk, stride);
     if (is_2d && stride > DMA_2D_STRIDE_MAX) {
         d2d_dma_kick(); /* keep the issue order */
