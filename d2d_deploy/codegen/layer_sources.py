@@ -230,7 +230,7 @@ def _tile_row(layer, lp, t: Tile, i, in_shape, out_info, slots) -> TileRow:
 
 def landing_xfer(layer: Layer, i: int, in_shape, t: Tile, in_dims) -> Xfer:
     """The input rows of a tile with left or right padding of a layer that pads its input, as
-    the tile loop's padded landing reads them (templates/c/d2d_exec.c land_padded): in_h rows of
+    the tile loop's padded landing reads them (templates/c/d2d_exec.c land_side_padded): in_h rows of
     in_w pixels, one input row apart in L2, never merged (the loop reads each row with its
     neighbours' edge pixels, padded rows of (pl + in_w + pr) pixels, one 2D load)."""
     H, W, C = in_shape

@@ -263,7 +263,7 @@ def _unclipped(n_out: int, n_in: int, kernel: int, stride: int, pad_lo: int) -> 
 def clipped_window_items(geom: LayerGeometry) -> int:
     """(output pixel, 4-channel group) items whose window the padding clips, on the conv layers
     whose kernel clips them itself: not the plane path (its own edge handling) and not a layer
-    that pads its input (kernel_select.pads_input: no window of its copy is clipped). The kernel
+    that pads its input (kernel_select.pads_input: no window of its padded input is clipped). The kernel
     model costs them as interior pixels; the calibration prices each item's extra work (the
     border walk's per-class setup and shorter row segments: conv_border_cycles)."""
     if (geom.op != "conv" or not any(geom.pad) or uses_plane(geom)

@@ -82,7 +82,7 @@ typedef struct d2d_layer {
     void (*kernel)(void *call); /* d2d_call_* wrapper, forked on n_cores */
     void (*prep)(void *call);   /* forked before kernel on a tile with padding (NULL: none):
                                    d2d_call_zero_pad for a d2d_call_padded_* kernel, whose
-                                   tiles' inputs land padded (d2d_exec.c land_padded) */
+                                   tiles' inputs land padded (d2d_exec.c land_side_padded) */
 } d2d_layer_t;
 
 /* What a kernel wrapper receives (same for every core of the fork). */
