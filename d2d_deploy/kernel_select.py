@@ -3,7 +3,7 @@
 `kernel_function` is the one rule mapping a layer to its C function (codegen emits that name;
 gap8_runtime/include/d2d_kernels.h documents the same rule). `pads_input` says which conv
 layers have a padded tile's input landed in L1 with room for its padding, which is then zeroed
-before the kernel runs (the tile loop's DMA and d2d_zero_pad_hwc, its prep fork; the kernel
+before the kernel runs (the tile loop's DMA and d2d_zero_pad_hwc in a fork of its own; the kernel
 reads it as an unpadded tile, so no window is clipped and the border code, about 3.6x slower per
 pixel and 2.5 KB of the 4 KiB instruction cache, never runs: GVSoC gap8_revc, the FCNN's
 conv2-conv4 spent 18-20 % of their cycles on the 5-19 % of their pixels that are border

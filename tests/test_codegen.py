@@ -86,14 +86,17 @@ def test_padded_convs_land_their_input_padded(workdir, fcnn_default_project, fcn
               and fcnn.in_shape(layer)[2] % 4 == 0 and any(layer.pad)}
     assert wanted == {"conv2", "conv3", "conv4"}
     padded = {re.search(r"layer '([^']+)'", p.read_text()).group(1) for p in fcnn_default_project.glob("layer_*.c")
-              if ".prep = d2d_call_zero_pad," in p.read_text() and "d2d_call_padded_conv2d_" in p.read_text()}
+              if ".lands_padded = 1," in p.read_text() and "d2d_call_padded_conv2d_" in p.read_text()}
     assert padded == wanted
-    # ... whose padding the prep fork zeroes: without it conv2 reads its neighbours' pixels
-    # (the landing's 2D load reads them into the padding) and the DMA's poison
-    project = workdir / "fcnn_no_prep"
+    # ... whose padding a fork of its own zeroes: without it (the input still landed padded)
+    # conv2 reads its neighbours' pixels (the landing's 2D load reads them into the padding)
+    # and the DMA's poison
+    project = workdir / "fcnn_no_zeroing"
     shutil.copytree(fcnn_default_project, project)
-    conv2 = next(p for p in project.glob("layer_*.c") if "layer 'conv2'" in p.read_text())
-    conv2.write_text(conv2.read_text().replace(".prep = d2d_call_zero_pad,", ".prep = NULL,"))
+    exec_c = project / "d2d_exec.c"
+    zeroing = "d2d_team_fork(L->n_cores, d2d_call_zero_pad, &call);"
+    assert exec_c.read_text().count(zeroing) == 1
+    exec_c.write_text(exec_c.read_text().replace(zeroing, "{}"))
     report, _ = run_and_compare(project, "host", fcnn, frames(fcnn, 2))
     assert not report.ok and report.first_bad.layer == "conv2", "\n".join(report.render())
 

@@ -22,7 +22,7 @@ def test_pinned_fcnn_conv2_full_layer_tile():
     # 2 x 4 (further rows) + 16 x 3 requant + 4 x 3 stores + 24 = 533 per block and group.
     # Rows of 80 pixels: 20 blocks, no tail; 80 x 20 blocks x 2 groups = 3,200 items / 8 cores =
     # 400 x 533 = 213,200, + 1,600 blocks / 8 = 200 x 28 = 5,600: 218,800. conv2 is padded, so
-    # its input lands with room for its padding, which the prep zeroes: a window of (80 - 1) x 2
+    # its input lands with room for its padding, which the tile loop zeroes: a window of (80 - 1) x 2
     # + 3 = 161 x 161 pixels x 8 bytes, one whole padding row (322 words x 1 cycle) and a core's
     # 21 of the 161 rows' ends (21 x 16), + 300 for that fork: 219,758; x 1.10 TCDM contention
     # + 300 tile overhead = 242,033.8.

@@ -173,7 +173,7 @@ def _layer_context(graph: IntGraph, src: LayerSource, consts: dict[str, ConstArr
         "hi": layer.out_hi, "add": add, "d_max_mm": int(layer.attrs.get("d_max_mm", 0)),
         "cell_px": int(layer.attrs.get("cell_px", 0)), "kernel_fn": fn,
         "wrapper": ("d2d_call_padded_" if padded else "d2d_call_") + fn[len("d2d_"):],
-        "prep": "d2d_call_zero_pad" if padded else "NULL",
+        "lands_padded": int(padded),
         "file": f"layer_{src.cid[1:]}.c",
     }
 

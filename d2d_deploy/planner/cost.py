@@ -31,7 +31,7 @@ loop's cost that instruction counts miss. The kernel model:
   Pixels whose window the padding clips run through the same blocked loop on shorter row
   segments and are costed as interior pixels; in the layers that pad their input
   (kernel_select.pads_input) they are interior pixels of the padded input, whose padding the
-  prep zeroes in a fork of its own (TILE_OVH): the slowest core's share counted as one whole
+  tile loop zeroes in a fork of its own (TILE_OVH): the slowest core's share counted as one whole
   padding row of the tile's window (ZERO_WORD cycles a word) and ceil(rows / cores) rows'
   ends (ZERO_ROW each; d2d_zero_pad_hwc splits the rows).
 - Single-input-channel 3x3 stride-1 conv (FCNN layer 1): output rows split over cores; pixels
@@ -80,7 +80,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from d2d_deploy import kernel_select
 from d2d_deploy.planner.tiler import AxisOptions, LayerGeometry
 
 LABEL = "ESTIMATE"
@@ -198,7 +197,7 @@ def tile_compute_cycles(geom: LayerGeometry, th, tw, tc, cores: int):
         work = rows * tc * (tw * PLANE_ELEM + PLANE_ROW_OVH)
     elif geom.op == "conv":
         work = _conv_tile(geom, th, tw, tc, cores)
-        if kernel_select.pads_input(geom.op, geom.kernel, geom.in_shape[2], geom.pad):
+        if geom.pads_input:
             window_h, window_w = geom.window(th, tw)
             work = (work + window_w * geom.in_shape[2] // 4 * ZERO_WORD + _ceil_div(window_h, cores) * ZERO_ROW
                     + TILE_OVH)
@@ -267,7 +266,7 @@ def clipped_window_items(geom: LayerGeometry) -> int:
     model costs them as interior pixels; the calibration prices each item's extra work (the
     border walk's per-class setup and shorter row segments: conv_border_cycles)."""
     if (geom.op != "conv" or not any(geom.pad) or uses_plane(geom)
-            or kernel_select.pads_input(geom.op, geom.kernel, geom.in_shape[2], geom.pad)):
+            or geom.pads_input):
         return 0
     (h_in, w_in, _), (h_out, w_out, c_out) = geom.in_shape, geom.out_shape
     inside = (_unclipped(h_out, h_in, geom.kernel[0], geom.stride[0], geom.pad[0])

@@ -34,7 +34,7 @@ def align_l1(n):
 def l1_terms(geom: LayerGeometry, in_h, in_w, th, tw, tc) -> dict:
     """Per-buffer bytes (aligned) for tiles of output th x tw x tc reading in_h x in_w input pixels
     (a layer that pads its input: its padded window, kernel_select.pads_input)."""
-    if kernel_select.pads_input(geom.op, geom.kernel, geom.in_shape[2], geom.pad):
+    if geom.pads_input:
         in_h, in_w = geom.window(th, tw)
     in_bytes = align_l1(in_h * in_w * tile_in_channels(geom, tc)) * geom.n_inputs
     out_bytes = align_l1(th * tw * tc * geom.out_elem_bytes)

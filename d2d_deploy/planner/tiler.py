@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from d2d_deploy import kernel_select
 from d2d_deploy.errors import UnsupportedError
 from d2d_deploy.ir import (KAPPA_LAMBDA_BYTES_PER_CHANNEL, KAPPA_LAMBDA_OPS, OPS, WINDOW_OPS, IntGraph, Layer,
                            conv_out_size, weights_per_channel)
@@ -56,6 +57,11 @@ class LayerGeometry:
     @property
     def kappa_lambda_bytes_per_channel(self) -> int:
         return KAPPA_LAMBDA_BYTES_PER_CHANNEL if self.op in KAPPA_LAMBDA_OPS else 0
+
+    @property
+    def pads_input(self) -> bool:
+        """A padded tile's input lands in L1 in its padded layout (kernel_select.pads_input)."""
+        return kernel_select.pads_input(self.op, self.kernel, self.in_shape[2], self.pad)
 
     @property
     def macs_per_output(self) -> int:

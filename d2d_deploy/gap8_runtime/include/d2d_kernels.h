@@ -38,8 +38,8 @@
  * which are contiguous in HWC) instead of copying im2col columns, and border pixels whose window
  * touches the padding take a bounds-checked path. Conv layers with padding and C_in % 4 == 0
  * (kernel_select.py pads_input) have a padded tile's input landed in L1 with room for its
- * padding (the tile loop's DMA), which d2d_zero_pad_hwc zeroes (its own fork: the tile loop's
- * prep), and run d2d_conv2d_* on it as an unpadded tile, so that no pixel takes the border
+ * padding (the tile loop's DMA), which d2d_zero_pad_hwc zeroes (its own fork of the tile loop,
+ * d2d_exec.c), and run d2d_conv2d_* on it as an unpadded tile, so that no pixel takes the border
  * path. Scratch memory: decode's per-core sums; d2d_deploy/kernel_select.py scratch_bytes()
  * is the one formula.
  */

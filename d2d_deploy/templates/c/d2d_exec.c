@@ -102,11 +102,11 @@ static int tile_padded(const d2d_tile_geom_t *g)
 
 /* A padded tile's input lands in L1 in the padded layout d2d_zero_pad_hwc then completes: rows
  * of pitch (pad_left + in_w + pad_right) pixels from row pad_top (padded_row_bytes: its pitch,
- * 0 for a tile the prep does not pad). Without left and right padding the rows land as they
+ * 0 for a tile that does not land padded). Without left and right padding the rows land as they
  * come (the tile's own copy, pad_top rows in); with either, land_side_padded places them. */
 static uint32_t padded_row_bytes(const d2d_layer_t *L, const d2d_tile_geom_t *g)
 {
-    if (L->prep == NULL || !tile_padded(g))
+    if (!L->lands_padded || !tile_padded(g))
         return 0;
     return ((uint32_t)g->pad_left + g->in_w + g->pad_right) * g->in_c;
 }
@@ -250,8 +250,8 @@ int d2d_exec_tiles(const d2d_layer_t *L, uint8_t *const *tensors, uint32_t first
             store_off = cur->t.xout_off;
         }
         t0 = d2d_perf_read();
-        if (L->prep != NULL && tile_padded(&cur->s.g)) /* its own fork: every core's copy before any reads it */
-            d2d_team_fork(L->n_cores, L->prep, &call);
+        if (L->lands_padded && tile_padded(&cur->s.g)) /* its own fork: every core's zeroes before any reads them */
+            d2d_team_fork(L->n_cores, d2d_call_zero_pad, &call);
         d2d_team_fork(L->n_cores, L->kernel, &call);
         perf->kernel += d2d_perf_read() - t0;
         d2d_dma_kick(); /* what the kernel did not start (a core 0 without work) */
@@ -306,7 +306,7 @@ void d2d_call_zero_pad(void *arg)
 }
 
 /* The geometry a padded conv's kernel reads its input with: on a tile with padding that of
- * the padded input the prep completed (the same windows, none of them clipped; *buf holds it). */
+ * the padded input d2d_call_zero_pad completed (the same windows, none of them clipped; *buf holds it). */
 #if defined(__GNUC__)
 __attribute__((noinline)) /* one copy for both wrappers: the code reserve in L2 is tight */
 #endif

@@ -6,9 +6,9 @@
  *   load tile 0; for each tile i: wait for tile i's loads, wait for the store that last
  *   used tile i's output slot; double-buffered: start the prefetch of tile i+1 and the store
  *   of tile i-1, compute tile i on n_cores (the transfers run meanwhile); single-buffered:
- *   compute tile i, start storing tile i, start loading tile i+1. A layer with a prep (the
- *   convs that pad their input) lands a padded tile's input in L1 with room for its padding
- *   and forks the prep, which zeroes that padding, before the tile's compute.
+ *   compute tile i, start storing tile i, start loading tile i+1. A layer that lands padded
+ *   (the convs that pad their input) lands a padded tile's input in L1 with room for its
+ *   padding and forks d2d_call_zero_pad, which zeroes that padding, before the tile's compute.
  * A tile loads its input / weights only when its flags say so: slots already holding the
  * right data are reused (the planner's DMA reuse rule).
  */
@@ -80,9 +80,11 @@ typedef struct d2d_layer {
     d2d_add_params_t add;     /* add only */
     int32_t d_max_mm, cell_px; /* decode only */
     void (*kernel)(void *call); /* d2d_call_* wrapper, forked on n_cores */
-    void (*prep)(void *call);   /* forked before kernel on a tile with padding (NULL: none):
-                                   d2d_call_zero_pad for a d2d_call_padded_* kernel, whose
-                                   tiles' inputs land padded (d2d_exec.c land_side_padded) */
+    uint8_t lands_padded;       /* 1 (a d2d_call_padded_* kernel): a tile with padding lands its
+                                   input in the padded layout (d2d_exec.c land_side_padded) and
+                                   d2d_call_zero_pad is forked before kernel; 0: tiles land as
+                                   they are (last: with its 3 B of padding the struct is 144 B on
+                                   ilp32, tile_table.LAYER_BYTES) */
 } d2d_layer_t;
 
 /* What a kernel wrapper receives (same for every core of the fork). */
@@ -132,7 +134,8 @@ void d2d_call_linear_u8_s8(void *call);
 void d2d_call_linear_s8_s8(void *call);
 void d2d_call_decode_s8(void *call);
 /* Conv layers that pad their input (kernel_select.py pads_input): a padded tile's input lands
- * in L1 at its place in the padded layout, the prep zeroes the padding (d2d_zero_pad_hwc); the
+ * in L1 at its place in the padded layout (d2d_layer_t.lands_padded), d2d_call_zero_pad zeroes
+ * the padding (d2d_zero_pad_hwc); the
  * kernel wrapper then runs d2d_conv2d_* on it as an unpadded tile (on a tile without padding:
  * on the input as it is). */
 void d2d_call_zero_pad(void *call);

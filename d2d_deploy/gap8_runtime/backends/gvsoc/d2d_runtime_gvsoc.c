@@ -331,10 +331,13 @@ void d2d_l1_deinit(void)
 
 /* ---- DMA ------------------------------------------------------------------------------- */
 
+/* Wait for counter tid's bytes (the cycles spent count as DMA wait) and free it. */
 static void counter_wait_free(uint32_t tid)
 {
+    uint32_t t0 = PCCR(0);
     while (REG32(DMA_STATUS) & (1u << tid))
         ;
+    CTRL->dma_wait_cycles += PCCR(0) - t0;
     REG32(DMA_STATUS) = 1u << tid;
     CTRL->dma_owner[tid] = NULL;
     CTRL->dma_busy--;
@@ -365,9 +368,7 @@ static void __attribute__((noinline)) dma_free_oldest(void)
         if (CTRL->dma_seq[t] - CTRL->dma_seq[oldest] > 0x80000000u)
             oldest = t;
     d2d_dma_job_t *victim = CTRL->dma_owner[oldest];
-    uint32_t t0 = PCCR(0);
     counter_wait_free(oldest);
-    CTRL->dma_wait_cycles += PCCR(0) - t0;
     victim->state = JOB_DONE_EARLY;
     CTRL->dma_forced++;
 }
@@ -508,9 +509,7 @@ void d2d_dma_wait(d2d_dma_job_t *job)
     }
     if (job->state < JOB_ISSUED || job->state >= JOB_ISSUED + DMA_COUNTERS)
         fail("d2d_dma_wait: job %p was not issued", (void *)job);
-    uint32_t t0 = PCCR(0);
     counter_wait_free(job->state - JOB_ISSUED);
-    CTRL->dma_wait_cycles += PCCR(0) - t0;
     job->state = JOB_DONE;
 }
 
