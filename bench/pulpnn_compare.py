@@ -6,8 +6,11 @@ pulp_nn_bn_quant_u8 is then our requantization exactly): the plan's first tile (
 window and padding; where that tile plus the bench's second output buffer and PULP-NN's im2col
 buffer overflow the L1 tile budget, the first tile of the layer planned at the largest smaller
 L1 budget that leaves room for them), random input, the layer's weights / kappa / lambda / shift for the
-tile's channels. pulpnn_shim/pulpnn_bench.c runs our d2d_conv2d_u8_s8 / d2d_conv1x1_u8_s8
-and PULP-NN's pulp_nn_conv_Ho_parallel / pulp_nn_pointwise_Ho_parallel on it; both outputs
+tile's channels. A tile of a layer whose input lands padded (kernel_select.pads_input: the 3x3
+convs with C_in % 4 == 0) is given to both libraries as the tile loop lands it, in its padded
+layout with zero padding and no padding left to apply: the windows our kernel computes in
+production (the tile loop's zeroing of that padding, its own fork, is not in the figure).
+pulpnn_shim/pulpnn_bench.c runs our d2d_conv2d_u8_s8 / d2d_conv1x1_u8_s8 and PULP-NN's pulp_nn_conv_Ho_parallel / pulp_nn_pointwise_Ho_parallel on it; both outputs
 are checked against d2d_deploy.sim (conv_acc + requantize); cycles are core 0's over the
 second of two runs of the fork (the first warms the instruction cache).
 What the comparison leaves out: PULP-NN was tuned for the PULP GCC, whose hardware loops and
@@ -22,13 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from d2d_deploy import sim
+from d2d_deploy import kernel_select, sim
 from d2d_deploy.planner.plan import plan_layer
 from d2d_deploy.verify import gvsoc as verify_gvsoc
 
 SHARED = Path(os.environ.get("D2D_SHARED") or Path(__file__).resolve().parents[1].parent / "shared")
 PULPNN = SHARED / "third_party" / "pulp-nn" / "32bit"
 SHIM = Path(__file__).resolve().parent / "pulpnn_shim"
+CORES = 8  # pulpnn_bench.c forks 8 cores
 PULPNN_SOURCES = ("pulp_nn_utils.c", "pulp_nn_matmul.c", "pulp_nn_conv_Ho_parallel.c", "pulp_nn_pointwise_Ho_parallel.c")
 
 
@@ -41,12 +45,24 @@ def _align4(n: int) -> int:
     return -(-n // 4) * 4
 
 
+def lands_padded(graph, layer, tile) -> bool:
+    """The tile's input lands in L1 in its padded layout (d2d_exec.c land_side_padded)."""
+    return kernel_select.pads_input(layer.op, layer.kernel, graph.in_shape(layer)[2], layer.pad) and any(tile.pad)
+
+
+def bench_input_shape(graph, layer, tile) -> tuple[int, int, int]:
+    """HxWxC of the input the bench gives both libraries: the tile's window, padded if it lands so."""
+    (h0, h1), (w0, w1), (pt, pl, pb, pr) = tile.in_h, tile.in_w, tile.pad
+    if not lands_padded(graph, layer, tile):
+        pt = pl = pb = pr = 0
+    return h1 - h0 + pt + pb, w1 - w0 + pl + pr, graph.in_shape(layer)[2]
+
+
 def bench_l1_bytes(graph, layer, tile) -> int:
     """L1 bytes pulpnn_shim/pulpnn_bench.c allocates for a tile (its `total`)."""
-    (h0, h1), (w0, w1), (c0, c1) = tile.in_h, tile.in_w, tile.out_c
-    (oh0, oh1), (ow0, ow1) = tile.out_h, tile.out_w
+    (c0, c1), (oh0, oh1), (ow0, ow1) = tile.out_c, tile.out_h, tile.out_w
     cin, (kh, kw), cout = graph.in_shape(layer)[2], layer.kernel, c1 - c0
-    return (_align4((h1 - h0) * (w1 - w0) * cin) + _align4(cout * kh * kw * cin) + 8 * cout
+    return (_align4(int(np.prod(bench_input_shape(graph, layer, tile)))) + _align4(cout * kh * kw * cin) + 8 * cout
             + 2 * _align4((oh1 - oh0) * (ow1 - ow0) * cout) + _align4(2 * 8 * cin * kh * kw))
 
 
@@ -71,12 +87,18 @@ def cases(graph, plan, seed: int = 0) -> list[dict]:
         (h0, h1), (w0, w1), (c0, c1) = t.in_h, t.in_w, t.out_c
         cin = graph.in_shape(layer)[2]
         x = rng.integers(0, 256, (h1 - h0, w1 - w0, cin), dtype=np.uint8)
+        pad = tuple(t.pad)
+        if lands_padded(graph, layer, t):
+            x = np.pad(x, ((pad[0], pad[2]), (pad[1], pad[3]), (0, 0)))
+            pad = (0, 0, 0, 0)
+        assert x.shape == bench_input_shape(graph, layer, t)
         w = np.asarray(layer.weight)[c0:c1]
         kappa, lambda_ = np.asarray(layer.kappa)[c0:c1], np.asarray(layer.lambda_)[c0:c1]
-        acc = sim.conv_acc(x[None].astype(np.int64), w, layer.kernel, layer.stride, t.pad)
+        acc = sim.conv_acc(x[None].astype(np.int64), w, layer.kernel, layer.stride, pad)
         want = sim.requantize(acc, kappa, lambda_, layer.shift, 0, 255, layer.name)[0].astype(np.uint8)
         out.append({"layer": layer.name, "x": x, "w": w, "kappa": kappa, "lambda": lambda_, "shift": layer.shift,
-                    "kernel": tuple(layer.kernel), "stride": tuple(layer.stride), "pad": tuple(t.pad), "want": want,
+                    "kernel": tuple(layer.kernel), "stride": tuple(layer.stride), "pad": pad, "want": want,
+                    "padded_input": pad != tuple(t.pad),
                     "macs": int(want.size) * int(np.prod(layer.kernel)) * cin})
     return out
 
@@ -113,7 +135,7 @@ def run(project: Path, graph, plan) -> list[dict]:
     for src in PULPNN_SOURCES:  # PULP-NN from ../shared, with our shim pmsis.h
         obj = build / (src + ".o")
         subprocess.run(["riscv64-unknown-elf-gcc", *[f for f in flags if f != "-Werror"], "-flax-vector-conversions",
-                        "-DNUM_CORES=8", f"-I{SHIM}", f"-I{PULPNN / 'include'}", "-c", str(PULPNN / "src" / src), "-o", str(obj)],
+                        f"-DNUM_CORES={CORES}", f"-I{SHIM}", f"-I{PULPNN / 'include'}", "-c", str(PULPNN / "src" / src), "-o", str(obj)],
                        cwd=project, check=True, capture_output=True)
         objs.append(str(obj))
     proc = subprocess.run(["make", "-s", "-f", "Makefile.gvsoc", "BUILD=build-pulpnn", f"SRCS=pulpnn_bench.c {' '.join(kernels + backend)}",
@@ -134,20 +156,24 @@ def run(project: Path, graph, plan) -> list[dict]:
         c = items[int(f[2])]
         want = c["want"].tobytes()
         results.append({"layer": c["layer"], "tile": "x".join(map(str, c["want"].shape)), "macs": c["macs"],
-                        "ours_cycles": int(f[3]), "pulpnn_cycles": int(f[4]),
-                        "ours_exact": bytes.fromhex(f[5]) == want, "pulpnn_exact": bytes.fromhex(f[6]) == want})
+                        "input": "padded" if c["padded_input"] else "tile",
+                        "ours_cycles": int(f[3]), "pulpnn_cycles": int(f[4]), "ours_instr_max": int(f[5]),
+                        "ours_exact": bytes.fromhex(f[6]) == want, "pulpnn_exact": bytes.fromhex(f[7]) == want})
     if len(results) != len(items):
         raise SystemExit(f"PULP-NN bench: {len(results)} of {len(items)} cases reported: {proc.stdout[-500:]}")
     return results
 
 
 def render(results: list[dict]) -> list[str]:
-    lines = ["PULP-NN vs d2d kernels, one planned tile per layer, 8 cores, GVSoC gap8_revc (cycles of the fork):",
-             f"{'layer':<8}{'out tile':>12}{'MAC':>10}{'d2d cycles':>12}{'MAC/cyc':>9}{'exact':>7}"
+    lines = ["PULP-NN vs d2d kernels, one planned tile per layer, 8 cores, GVSoC gap8_revc (cycles of the fork; "
+             "input: the tile's window, or padded as the tile loop lands it; instr/MAC: our busiest core's instructions per MAC of "
+             "its share):",
+             f"{'layer':<8}{'out tile':>12}{'input':>8}{'MAC':>10}{'d2d cycles':>12}{'MAC/cyc':>9}{'instr/MAC':>11}{'exact':>7}"
              f"{'PULP-NN cycles':>16}{'MAC/cyc':>9}{'exact':>7}{'PULP-NN/d2d':>13}"]
     for r in results:
-        lines.append(f"{r['layer']:<8}{r['tile']:>12}{r['macs']:>10,}{r['ours_cycles']:>12,}"
-                     f"{r['macs'] / r['ours_cycles']:>9.2f}{'yes' if r['ours_exact'] else 'NO':>7}"
+        lines.append(f"{r['layer']:<8}{r['tile']:>12}{r['input']:>8}{r['macs']:>10,}{r['ours_cycles']:>12,}"
+                     f"{r['macs'] / r['ours_cycles']:>9.2f}{r['ours_instr_max'] / (r['macs'] / CORES):>11.3f}"
+                     f"{'yes' if r['ours_exact'] else 'NO':>7}"
                      f"{r['pulpnn_cycles']:>16,}{r['macs'] / r['pulpnn_cycles']:>9.2f}{'yes' if r['pulpnn_exact'] else 'NO':>7}"
                      f"{r['pulpnn_cycles'] / r['ours_cycles']:>13.2f}")
     return lines

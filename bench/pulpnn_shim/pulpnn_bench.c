@@ -1,8 +1,9 @@
 /* pulpnn_bench.c -- one conv tile through our kernel and through PULP-NN's, same L1 data, same
  * 8 cores, on GVSoC gap8_revc (bench/bench_gvsoc.py --pulp-nn writes pulpnn_cases.h and runs
- * it). Prints per case "D2D C <case> <our cycles> <pulp-nn cycles> <our out hex> <pulp-nn out hex>";
- * cycles are core 0's over the second of two identical team forks (the first warms the
- * instruction cache; a fork's end waits for the slowest core). */
+ * it). Prints per case "D2D C <case> <our cycles> <pulp-nn cycles> <our instructions> <our out hex>
+ * <pulp-nn out hex>"; cycles are core 0's over the second of two identical team forks (the first
+ * warms the instruction cache; a fork's end waits for the slowest core), our instructions those
+ * of the core that retired the most in that fork. */
 #include <stdint.h>
 #include <string.h>
 
@@ -67,7 +68,7 @@ int d2d_gvsoc_main(void)
         uint32_t total = D2D_ALIGN4(in_b) + D2D_ALIGN4(w_b) + 8u * g->out_c + 2u * D2D_ALIGN4(out_b) + D2D_ALIGN4(col_b);
         uint8_t *l1 = (uint8_t *)d2d_l1_alloc(total);
         run_t r;
-        uint32_t t0, t_ours, t_pulp;
+        uint32_t t0, t_ours, t_pulp, instr_ours = 0;
         if (l1 == NULL)
             return 1;
         r.c = c;
@@ -87,15 +88,19 @@ int d2d_gvsoc_main(void)
         r.rq.lo = 0;
         r.rq.hi = 255;
         d2d_team_fork(8, ours, &r); /* once to warm the instruction cache, then timed */
+        d2d_gvsoc_core_perf_reset();
         t0 = d2d_perf_read();
         d2d_team_fork(8, ours, &r);
         t_ours = d2d_perf_read() - t0;
+        for (int i = 0; i < 8; i++)
+            if (d2d_gvsoc_core_perf(i).instr > instr_ours)
+                instr_ours = d2d_gvsoc_core_perf(i).instr;
         r.out += D2D_ALIGN4(out_b);
         d2d_team_fork(8, pulpnn, &r);
         t0 = d2d_perf_read();
         d2d_team_fork(8, pulpnn, &r);
         t_pulp = d2d_perf_read() - t0;
-        d2d_print("D2D C %d %u %u", k, t_ours, t_pulp);
+        d2d_print("D2D C %d %u %u %u", k, t_ours, t_pulp, instr_ours);
         hex(r.out - D2D_ALIGN4(out_b), out_b);
         hex(r.out, out_b);
         d2d_print("\n");

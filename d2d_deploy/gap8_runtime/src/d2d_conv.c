@@ -26,6 +26,18 @@
 #pragma GCC optimize("no-schedule-insns")
 #endif
 
+/* The code every core runs at every tile of a conv in one section: the 4x4 routines
+ * (D2D_CONV4X4_DEFINE, d2d_xpulp.h), groups_* (the blocks of the border and 3-pixel paths),
+ * conv_general and its entry points. Contiguous, it takes each icache set once or twice, so
+ * the cores' other code evicts less of it, and the layout of the rest of the program moves it
+ * less: with conv_general outside it, one build measured the FCNN's conv2 at 343 k cycles
+ * against 303 k (GVSoC gap8_revc, bench/bench_gvsoc.py; the same instructions). */
+#if defined(__GNUC__) && defined(__riscv)
+#define D2D_CONV_HOT __attribute__((section(".text.d2d_conv_hot")))
+#else
+#define D2D_CONV_HOT
+#endif
+
 /* The shape of one class of (possibly clipped) windows. */
 typedef struct {
     int32_t K;      /* weight row stride: kh * kw * in_c */
@@ -242,14 +254,6 @@ D2D_NOINLINE void tail3_u8(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 
 D2D_NOINLINE void tail3_s8_lo0(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 1, 1); }
 D2D_NOINLINE void tail3_s8(D2D_TAIL3_ARGS) { conv_tail3_xpulp(run, n, c, w, bc, 1, 0); }
 
-/* The 4x4 routines (D2D_CONV4X4_DEFINE, d2d_xpulp.h) and groups_* (the blocks of the border
- * and 3-pixel paths) in one section: contiguous, it takes each icache set once or twice, so
- * the cores' other code evicts less of it. */
-#if defined(__GNUC__) && defined(__riscv)
-#define D2D_CONV_HOT __attribute__((section(".text.d2d_conv_hot")))
-#else
-#define D2D_CONV_HOT
-#endif
 #define D2D_GROUPS_ARGS                                                                 \
     const uint8_t *x0, const uint8_t *x1, const uint8_t *x2, uint8_t *o0, uint8_t *o1, uint8_t *o2, \
         const int8_t *w, int32_t c, int32_t c_stop, const d2d_block_consts_t *bc
@@ -321,8 +325,8 @@ static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_t *in, const 
     p.lambda0 = rq->lambda;
     fn = sgn ? (lo0 ? d2d_conv4x4_s8_lo0 : d2d_conv4x4_s8) : (lo0 ? d2d_conv4x4_u8_lo0 : d2d_conv4x4_u8);
     {
-        const int32_t b = i / groups, r = b / per_row;
-        gi = i % groups;
+        const int32_t b = d2d_div_nonneg(i, groups), r = b / per_row;
+        gi = i - b * groups;
         j = b % per_row;
         xr = in + ((oh_lo + r) * g->sh - g->pad_top) * in_w * in_c + (ow_lo * g->sw - g->pad_left) * in_c;
         or_ = out + ((oh_lo + r) * out_w + ow_lo) * out_c;
@@ -338,7 +342,7 @@ static int conv_interior_4x4(const d2d_tile_geom_t *g, const uint8_t *in, const 
         if (j < full) {
             /* the first block's groups from gi, then whole blocks of this row, then a last
              * block's first groups; on core 0 not past kick_at before the kick */
-            more = (left - first) / groups;
+            more = d2d_div_nonneg(left - first, groups);
             if (more > full - 1 - j)
                 more = full - 1 - j;
             rest = left - first - more * groups;
@@ -676,9 +680,12 @@ static void conv_border(const d2d_tile_geom_t *g, const uint8_t *in, const int8_
                         int32_t ow_lo, int32_t ow_hi, int32_t n_interior)
 {
     const int32_t out_h = g->out_h, out_w = g->out_w, out_c = g->out_c, groups = (out_c + 3) / 4;
-    const int32_t n_border = out_h * out_w - n_interior, parts = groups >= n_cores ? 1 : n_cores / groups;
-    int32_t g0, g1, b0 = 0, b1 = 0, first, last, index = 0;
+    const int32_t n_border = out_h * out_w - n_interior;
+    int32_t parts, g0, g1, b0 = 0, b1 = 0, first, last, index = 0;
     d2d_border_t b;
+    if (n_border == 0) /* before the divisions below: a padded tile's or a pointwise conv's */
+        return;
+    parts = groups >= n_cores ? 1 : n_cores / groups;
     if (parts == 1) {
         d2d_split(groups, core_id, n_cores, &g0, &g1);
         b1 = (n_border + 2) / 3;
@@ -687,7 +694,7 @@ static void conv_border(const d2d_tile_geom_t *g, const uint8_t *in, const int8_
         g1 = g0 < groups ? g0 + 1 : groups;
         d2d_split((n_border + 2) / 3, core_id % parts, parts, &b0, &b1);
     }
-    if (g1 <= g0 || b1 <= b0 || n_border == 0)
+    if (g1 <= g0 || b1 <= b0)
         return;
     first = 3 * b0;
     last = 3 * b1 < n_border ? 3 * b1 : n_border;
@@ -717,16 +724,16 @@ static void conv_border(const d2d_tile_geom_t *g, const uint8_t *in, const int8_
  * borders go first so that their cold code (2.9 KB) runs before the tile's transfers start
  * (from the interior loop on core 0), not beside them; a core 0 that did not kick there kicks
  * at the end. */
-static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
-                         const d2d_requant_t *rq, uint8_t *out, int core_id, int n_cores, int sgn)
+D2D_CONV_HOT static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
+                                      const d2d_requant_t *rq, uint8_t *out, int core_id, int n_cores, int sgn)
 {
     const int32_t in_h = g->in_h, in_w = g->in_w, in_c = g->in_c, out_w = g->out_w, out_c = g->out_c;
     const int32_t kh = g->kh, kw = g->kw, sh = g->sh, sw = g->sw, pt = g->pad_top, pl = g->pad_left;
     const int32_t groups = (out_c + 3) / 4;
     /* interior rectangle [oh_lo, oh_hi) x [ow_lo, ow_hi), possibly empty */
-    const int32_t oh_lo_raw = (pt + sh - 1) / sh, ow_lo_raw = (pl + sw - 1) / sw;
-    const int32_t oh_hi_raw = in_h + pt >= kh ? (in_h + pt - kh) / sh + 1 : 0;
-    const int32_t ow_hi_raw = in_w + pl >= kw ? (in_w + pl - kw) / sw + 1 : 0;
+    const int32_t oh_lo_raw = d2d_div_nonneg(pt + sh - 1, sh), ow_lo_raw = d2d_div_nonneg(pl + sw - 1, sw);
+    const int32_t oh_hi_raw = in_h + pt >= kh ? d2d_div_nonneg(in_h + pt - kh, sh) + 1 : 0;
+    const int32_t ow_hi_raw = in_w + pl >= kw ? d2d_div_nonneg(in_w + pl - kw, sw) + 1 : 0;
     const int32_t oh_lo = oh_lo_raw < g->out_h ? oh_lo_raw : g->out_h;
     const int32_t ow_lo = ow_lo_raw < out_w ? ow_lo_raw : out_w;
     const int32_t oh_hi = oh_hi_raw < oh_lo ? oh_lo : oh_hi_raw < g->out_h ? oh_hi_raw : g->out_h;
@@ -774,14 +781,14 @@ static void conv_general(const d2d_tile_geom_t *g, const uint8_t *in, const int8
         d2d_dma_kick(); /* a core 0 that did not kick in its interior (else a no-op) */
 }
 
-void d2d_conv2d_u8_s8(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
-                      const d2d_requant_t *rq, void *out, int core_id, int n_cores)
+D2D_CONV_HOT void d2d_conv2d_u8_s8(const d2d_tile_geom_t *g, const uint8_t *in, const int8_t *w,
+                                   const d2d_requant_t *rq, void *out, int core_id, int n_cores)
 {
     conv_general(g, in, w, rq, (uint8_t *)out, core_id, n_cores, 0);
 }
 
-void d2d_conv2d_s8_s8(const d2d_tile_geom_t *g, const int8_t *in, const int8_t *w,
-                      const d2d_requant_t *rq, void *out, int core_id, int n_cores)
+D2D_CONV_HOT void d2d_conv2d_s8_s8(const d2d_tile_geom_t *g, const int8_t *in, const int8_t *w,
+                                   const d2d_requant_t *rq, void *out, int core_id, int n_cores)
 {
     conv_general(g, (const uint8_t *)in, w, rq, (uint8_t *)out, core_id, n_cores, 1);
 }

@@ -52,11 +52,25 @@ D2D_INLINE int32_t d2d_requant(int32_t acc, int32_t kappa, int32_t lambda, int32
     return d2d_clamp((kappa * acc + lambda) >> shift, lo, hi);
 }
 
+/* x / d for x >= 0 and d >= 1. With D2D_USE_XPULP (GAP8) a shift for d = 1, 2, 4 or 8 (the
+ * strides and core counts every kernel call divides by), else the divider, which costs about
+ * 35 cycles a division on GVSoC gap8_revc (a conv tile's setup had 18 per core, 590 cycles, on
+ * the FCNN's conv2); elsewhere the division (smaller code: the rv32 ELF is the L2 code
+ * reserve's measure). */
+D2D_INLINE int32_t d2d_div_nonneg(int32_t x, int32_t d)
+{
+#ifdef D2D_USE_XPULP
+    return d == 1 ? x : d == 2 ? x >> 1 : d == 4 ? x >> 2 : d == 8 ? x >> 3 : x / d;
+#else
+    return x / d;
+#endif
+}
+
 /* The [start, stop) part of n items that core core_id of n_cores handles (ceil-sized
  * contiguous chunks; trailing cores may get nothing). */
 D2D_INLINE void d2d_split(int32_t n, int core_id, int n_cores, int32_t *start, int32_t *stop)
 {
-    int32_t chunk = (n + n_cores - 1) / n_cores;
+    int32_t chunk = d2d_div_nonneg(n + n_cores - 1, n_cores);
     int32_t a = chunk * core_id;
     int32_t b = a + chunk;
     *start = a < n ? a : n;
