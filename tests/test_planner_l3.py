@@ -20,8 +20,16 @@ from random_graphs import KINDS, fcnn_like_graph, random_graph
 from test_codegen_support import quantized_test_network, zoo_names
 from test_planner_target import run_cli
 
-RESERVE = 66560  # gap8.json l2.code_reserve_bytes
+RESERVE = 66560  # the L2 code reserve the plans below are worked out for (gap8.json's when they were)
 BW, SETUP = 0.5, 400  # gap8.json l3.l3_l2_bytes_per_cycle, l3.transfer_setup_cycles
+
+
+def gap8(overrides: dict | None = None) -> dict:
+    """The gap8 target with the code reserve RESERVE, whatever gap8.json's is now: the Frontnet's
+    streamed layers, its hand timeline and the fits-nowhere arithmetic below depend on it."""
+    target = load_target("gap8", overrides or {})
+    target["l2"]["code_reserve_bytes"] = RESERVE
+    return target
 
 
 def frontnet_graph():
@@ -54,7 +62,7 @@ def fitting_graphs():
 @pytest.mark.parametrize("name", sorted(fitting_graphs()))
 def test_rule_zero_fitting_plans_unchanged(name):
     graph = fitting_graphs()[name]
-    target = load_target("gap8", {})
+    target = gap8()
     with_l3, without = plan_network(graph, target), plan_network(graph, target, use_l3=False)
     assert with_l3.to_dict() == without.to_dict()  # every field, every layer
     assert with_l3.l3_buffers == [] and (with_l3.l3_capacity, with_l3.l3_used, with_l3.l3_image_bytes) == (0, 0, 0)
@@ -70,7 +78,7 @@ def test_rule_zero_test_networks(name):
     """Every testnets.TEST_NETWORKS network (quantized), default L1 and the 8 KiB of the C rungs."""
     graph = quantized_test_network(name)
     for overrides in ({}, {"l1": "8k"}):
-        target = load_target("gap8", overrides)
+        target = gap8(overrides)
         with_l3 = plan_network(graph, target)
         assert with_l3.to_dict() == plan_network(graph, target, use_l3=False).to_dict()
         assert with_l3.l3_buffers == [] and all(lp.params_home == "l2" and not lp.row_groups for lp in with_l3.layers)
@@ -106,7 +114,7 @@ def assert_stream_invariants(graph, plan):
     l3 = sorted(plan.l3_buffers, key=lambda b: b.offset)
     for a, b in zip(l3, l3[1:]):
         assert a.offset + a.size <= b.offset
-    assert plan.l3_used == (l3[-1].offset + l3[-1].size if l3 else 0) <= load_target("gap8", {})["l3"]["hyperram_bytes"]
+    assert plan.l3_used == (l3[-1].offset + l3[-1].size if l3 else 0) <= gap8()["l3"]["hyperram_bytes"]
 
 
 def assert_l2_sound(plan):
@@ -123,7 +131,7 @@ def assert_l2_sound(plan):
 
 def test_frontnet_streams_params_and_fits():
     graph = frontnet_graph()
-    target = load_target("gap8", {})
+    target = gap8()
     with pytest.raises(BudgetError):
         plan_network(graph, target, use_l3=False)
     plan = plan_network(graph, target)
@@ -150,8 +158,8 @@ def test_l3_copy_estimate_hand_timeline():
     all four fit L2 (each frees >= a's 37,376 B); the planner must take the least exposed, which
     is a0 b0 c1 or a0 b1 c0 (the others cost more than one of them whatever the estimates)."""
     graph = frontnet_graph()
-    plan = plan_network(graph, load_target("gap8", {}))
-    base = plan_network(graph, load_target("gap8", {"l2": "1MiB"}))  # no L3: the compute estimates
+    plan = plan_network(graph, gap8())
+    base = plan_network(graph, gap8({"l2": "1MiB"}))  # no L3: the compute estimates
     by = {lp.name: lp for lp in plan.layers}
     a, b, c = (by[n] for n in ("block2.1.0", "block3.0.0", "block3.1.0"))
     copy = {lp.name: SETUP + lp.params_bytes / BW for lp in (a, b, c)}
@@ -178,7 +186,7 @@ def test_l3_copy_estimate_hand_timeline():
 @pytest.mark.parametrize("l2", ["512KiB", "480KiB", "440KiB", "400KiB", "300KiB"])
 def test_forced_l2_budgets_frontnet(l2):
     graph = frontnet_graph()
-    plan = plan_network(graph, load_target("gap8", {"l2": l2}))
+    plan = plan_network(graph, gap8({"l2": l2}))
     assert plan.l2_capacity == int(l2[:-3]) * 1024
     assert_l2_sound(plan)
     assert_stream_invariants(graph, plan)
@@ -223,7 +231,7 @@ def test_activation_spill_fcnn_300k():
     """FCNN at 300 KiB: its params are tiny, so after streaming them all the largest activation
     (conv1's 160x160x8 output) spills to L3; conv1 and conv2 run in row groups."""
     graph = fcnn_graph()
-    plan = plan_network(graph, load_target("gap8", {"l2": "300KiB"}))
+    plan = plan_network(graph, gap8({"l2": "300KiB"}))
     assert_l2_sound(plan)
     assert_stream_invariants(graph, plan)
     spilled = [b.name for b in plan.l3_buffers if b.kind == "activation"]
@@ -249,21 +257,21 @@ def test_fits_nowhere_errors():
     # the code reserve and the two 160x160 camera frames (never spilled) alone exceed 110 KiB
     assert RESERVE + 2 * 160 * 160 > 110 * 1024
     with pytest.raises(BudgetError) as err:
-        plan_network(graph, load_target("gap8", {"l2": "110KiB"}))
+        plan_network(graph, gap8({"l2": "110KiB"}))
     msg = str(err.value)
     assert "\n" not in msg and "capacity 112,640 B" in msg and "peak at layer '" in msg
     # a layer whose params alone exceed what a stream slot can get
     g = GraphBuilder("huge_fc", (8, 8, 16))
     g.linear("fc", "input", 600)  # 600 x 1,024 B of weights
     with pytest.raises(BudgetError) as err:
-        plan_network(g.build(), load_target("gap8", {}))
+        plan_network(g.build(), gap8())
     msg = str(err.value)
     assert "layer 'fc'" in msg and f"{600 * 1024 + 2 * 4 * 600:,} B in one stream slot" in msg
 
 
 def test_plan_json_round_trip_with_l3(tmp_path):
     graph = fcnn_graph()
-    plan = plan_network(graph, load_target("gap8", {"l2": "300KiB"}))
+    plan = plan_network(graph, gap8({"l2": "300KiB"}))
     save_plan(plan, tmp_path / "plan.json")
     back = load_plan(tmp_path / "plan.json")
     assert back.to_dict() == plan.to_dict()
@@ -306,7 +314,7 @@ def test_report_without_l3_has_no_l3_columns(monkeypatch, capsys, tmp_path):
 
 
 def test_target_without_l3_keeps_the_l2_error(tmp_path):
-    target = load_target("gap8", {"l2": "300KiB"})
+    target = gap8({"l2": "300KiB"})
     del target["l3"]["l3_l2_bytes_per_cycle"]
     with pytest.raises(BudgetError, match=r"B over; target 'gap8' has no L3 to stream from \(field 'l3.l3_l2_bytes_per_cycle'"):
         plan_network(fcnn_graph(), target)
