@@ -4,7 +4,8 @@ Generates the project for an FCNN graph (default: tests/random_graphs.py fcnn_li
 int8 weights; or --model model.q.onnx), builds it bare metal (runtime/backends/gvsoc, Debian's
 riscv64-unknown-elf-gcc, Xpulp through .insn), runs N frames on GVSoC (8 cores, the cluster
 DMA) and prints the per-layer table of `verify --backend gvsoc` plus the issue's goals, each
-with its measured value. Outputs are checked against the simulator (a wrong fast program is
+with its measured value (the 3x3 convs' MAC/cycle goal also with the cycles it allows each such
+layer next to the instructions its busiest core retires). Outputs are checked against the simulator (a wrong fast program is
 no benchmark). All figures: GVSoC gap8_revc, a model of the chip, not silicon.
 
     .venv/bin/python bench/bench_gvsoc.py [--model m.q.onnx] [--frames 2] [--l1 49748] [--cores 8] [--json out.json] [--pulp-nn]
@@ -34,14 +35,21 @@ GOALS = (  # (what, key in the summary, comparison, value)
 )
 
 
+CONV3X3_GOAL = GOALS[1][3]  # MAC/cycle
+
+
 def goal_figures(graph, summary: dict) -> dict:
     by_name = {e["name"]: e for e in summary["layers"]}
-    conv3 = [by_name[layer.name]["mac_per_cycle"] for layer in graph.layers
+    conv3 = [by_name[layer.name] for layer in graph.layers
              if layer.op == "conv" and tuple(layer.kernel) == (3, 3) and graph.in_shape(layer)[2] >= 8]
     conv1 = [by_name[layer.name]["mac_per_cycle"] for layer in graph.layers
              if layer.op == "conv" and tuple(layer.kernel) == (3, 3) and graph.in_shape(layer)[2] == 1]
+    # what the 3x3 goal allows each such layer, next to what its busiest core retires alone
+    budget = [{"layer": e["name"], "cycles_allowed": e["macs"] / CONV3X3_GOAL, "busiest_core_instr": e["core_instr_max"]}
+              for e in conv3]
     return {"cycles_per_frame": summary["cycles_per_frame"],
-            "conv3x3_cin8_min_mac_per_cycle": min(conv3) if conv3 else None,
+            "conv3x3_cin8_min_mac_per_cycle": min(e["mac_per_cycle"] for e in conv3) if conv3 else None,
+            "conv3x3_cin8_instruction_budget": budget,
             "conv1_mac_per_cycle": conv1[0] if conv1 else None}
 
 
@@ -74,6 +82,10 @@ def main() -> int:
         met = got is not None and (got <= want if op == "<=" else got >= want)
         print(f"  {what}: {got:,.2f} (goal {op} {want:,g}): {'met' if met else 'NOT met'}" if got is not None
               else f"  {what}: no such layer")
+        if key == "conv3x3_cin8_min_mac_per_cycle":
+            for b in summary["goals"]["conv3x3_cin8_instruction_budget"]:
+                print(f"    {b['layer']}: {want:g} MAC/cycle allows {b['cycles_allowed']:,.0f} cycles; its busiest core "
+                      f"retires {b['busiest_core_instr']:,.0f} instructions ({b['busiest_core_instr'] / b['cycles_allowed']:.1%})")
     if peer is not None:
         summary["pulp_nn"] = peer
         for line in pulpnn_compare.render(peer):
