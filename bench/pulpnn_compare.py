@@ -45,15 +45,10 @@ def _align4(n: int) -> int:
     return -(-n // 4) * 4
 
 
-def lands_padded(graph, layer, tile) -> bool:
-    """The tile's input lands in L1 in its padded layout (d2d_exec.c land_side_padded)."""
-    return kernel_select.pads_input(layer.op, layer.kernel, graph.in_shape(layer)[2], layer.pad) and any(tile.pad)
-
-
 def bench_input_shape(graph, layer, tile) -> tuple[int, int, int]:
     """HxWxC of the input the bench gives both libraries: the tile's window, padded if it lands so."""
     (h0, h1), (w0, w1), (pt, pl, pb, pr) = tile.in_h, tile.in_w, tile.pad
-    if not lands_padded(graph, layer, tile):
+    if not kernel_select.tile_lands_padded(layer, graph.in_shape(layer)[2], tile.pad):
         pt = pl = pb = pr = 0
     return h1 - h0 + pt + pb, w1 - w0 + pl + pr, graph.in_shape(layer)[2]
 
@@ -88,7 +83,7 @@ def cases(graph, plan, seed: int = 0) -> list[dict]:
         cin = graph.in_shape(layer)[2]
         x = rng.integers(0, 256, (h1 - h0, w1 - w0, cin), dtype=np.uint8)
         pad = tuple(t.pad)
-        if lands_padded(graph, layer, t):
+        if kernel_select.tile_lands_padded(layer, cin, t.pad):
             x = np.pad(x, ((pad[0], pad[2]), (pad[1], pad[3]), (0, 0)))
             pad = (0, 0, 0, 0)
         assert x.shape == bench_input_shape(graph, layer, t)

@@ -61,6 +61,12 @@ def pads_input(op: str, kernel: tuple[int, int], in_c: int, pad: tuple[int, int,
     return op == "conv" and tuple(kernel) != (1, 1) and in_c % 4 == 0 and any(pad)
 
 
+def tile_lands_padded(layer, in_c: int, tile_pad) -> bool:
+    """A tile of this layer lands its input in L1 in the padded layout: the layer pads its input
+    and the tile has padding (templates/c/d2d_exec.c land_side_padded, d2d_layer_t.lands_padded)."""
+    return pads_input(layer.op, layer.kernel, in_c, layer.pad) and any(tile_pad)
+
+
 def scratch_bytes(op: str, n_cores: int) -> int:
     """Scratch bytes for one layer's kernel call (see the module docstring)."""
     if op == "decode":

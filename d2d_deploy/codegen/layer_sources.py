@@ -195,7 +195,7 @@ def _check_tile(layer: Layer, t: Tile, i: int, in_shape, out_shape) -> None:
 
 def _tile_row(layer, lp, t: Tile, i, in_shape, out_info, slots) -> TileRow:
     in_dims = (t.in_h[1] - t.in_h[0], t.in_w[1] - t.in_w[0], t.in_c[1] - t.in_c[0])
-    lands_padded = kernel_select.pads_input(layer.op, layer.kernel, in_shape[2], layer.pad) and any(t.pad)
+    lands_padded = kernel_select.tile_lands_padded(layer, in_shape[2], t.pad)
     if lands_padded and (t.pad[1] or t.pad[3]):
         xin = landing_xfer(layer, i, in_shape, t, in_dims)
     else:

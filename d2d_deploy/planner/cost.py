@@ -265,8 +265,7 @@ def clipped_window_items(geom: LayerGeometry) -> int:
     that pads its input (kernel_select.pads_input: no window of its padded input is clipped). The kernel
     model costs them as interior pixels; the calibration prices each item's extra work (the
     border walk's per-class setup and shorter row segments: conv_border_cycles)."""
-    if (geom.op != "conv" or not any(geom.pad) or uses_plane(geom)
-            or geom.pads_input):
+    if geom.op != "conv" or not any(geom.pad) or uses_plane(geom) or geom.pads_input:
         return 0
     (h_in, w_in, _), (h_out, w_out, c_out) = geom.in_shape, geom.out_shape
     inside = (_unclipped(h_out, h_in, geom.kernel[0], geom.stride[0], geom.pad[0])

@@ -25,7 +25,8 @@
  *  D2D_HWLOOP_DOT4X1(...)   lp.setup loop of n iterations, each 1 activation word x 4 weight
  *                           words into 4 accumulators (the linear kernel's loop, see below)
  *  d2d_add_sra(x, y, s)     p.addN:         (x + y) >> s, arithmetic (s in 0..31; x + y as int32)
- *  d2d_zero_words(d, n)     lp.setup loop of p.sw x0: n >= 0 zero words at d (word-aligned)
+ *  d2d_zero_words(d, n)     lp.setup loop of p.sw x0: n >= 0 zero words at d (word-aligned;
+ *                           Debian GCC only, D2D_XPULP_IMPL_INSN)
  *  D2D_MUL_ADD_SRA3(a, b, c, k, l, s)  a = (k * a + l) >> s, likewise b and c (mul, p.addN; the
  *                           3 muls first, so no p.addN waits on the mul just before it)
  *  D2D_HWLOOP_CONV4X3(...)  two nested lp.setup loops: a 4-channel x 3-pixel block of the
@@ -212,10 +213,11 @@ D2D_XPULP_INLINE uint32_t d2d_lw_unaligned(const void *p)
     } while (0)
 #endif
 
-/* d2d_zero_words: the zero padding's stores (d2d_zero_pad_hwc). On Debian GCC a hardware loop
- * (loop 0) of 2 p.sw x0 per 2 words: GCC's own loop takes a store, an add and a taken branch a
- * word. p.sw rs2, 4(rs1!): imm rs2 rs1 010 imm 0101011; lp.setup's uimm: the body's last
- * instruction is 8 B after it, so 4. Elsewhere: a C loop. */
+/* d2d_zero_words: the zero padding's stores (d2d_zero_pad_hwc), on Debian GCC only: a hardware
+ * loop (loop 0) of 2 p.sw x0 per 2 words, where GCC's own loop takes a store, an add and a taken
+ * branch a word (elsewhere d2d_pad.c's C loop: the GAP toolchain makes it a hardware loop
+ * itself). p.sw rs2, 4(rs1!): imm rs2 rs1 010 imm 0101011; lp.setup's uimm: the body's last
+ * instruction is 8 B after it, so 4. */
 #if defined(D2D_XPULP_IMPL_INSN)
 D2D_XPULP_INLINE void d2d_zero_words(uint32_t *d, int32_t n)
 {
@@ -231,12 +233,6 @@ D2D_XPULP_INLINE void d2d_zero_words(uint32_t *d, int32_t n)
                          : "memory");
     if (n & 1)
         *d = 0;
-}
-#else
-D2D_XPULP_INLINE void d2d_zero_words(uint32_t *d, int32_t n)
-{
-    for (int32_t i = 0; i < n; i++)
-        d[i] = 0;
 }
 #endif
 

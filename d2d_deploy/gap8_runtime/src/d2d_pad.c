@@ -1,9 +1,9 @@
 /* d2d_zero_pad_hwc (d2d_kernels.h): the zero padding of a conv tile's input landed in L1. */
 #include "d2d_kernels_internal.h"
 
-#ifdef D2D_USE_XPULP /* the hardware loop of d2d_xpulp.h */
+#if defined(D2D_USE_XPULP) && defined(D2D_XPULP_IMPL_INSN) /* GAP8 with Debian GCC: d2d_xpulp.h's hardware loop */
 #define ZERO_WORDS(d, n) d2d_zero_words((d), (n))
-#else
+#else /* host, rv32, the GAP toolchain */
 #define ZERO_WORDS(d, n) zero_words((d), (n))
 static void zero_words(uint32_t *d, int32_t n)
 {
